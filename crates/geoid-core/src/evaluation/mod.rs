@@ -1,0 +1,3 @@
+//! Evaluation: held-out cross-view consistency and quality against ground truth.
+
+pub mod quality;

@@ -1,0 +1,1 @@
+//! Quality against ground truth: albedo PSNR and SSIM, roughness and metallicity RMSE.

@@ -1,0 +1,1 @@
+//! Reader of COLMAP sparse models (text or binary) plus dense depth maps.

@@ -1,0 +1,1 @@
+//! Reader of the `predictions.npz` that the reference VGGT demo writes.

@@ -1,0 +1,1 @@
+//! PNG (8/16-bit) and EXR (linear float) images.

@@ -1,0 +1,7 @@
+//! File plumbing shared by every format: atomic writes, safetensors, the `views` metadata.
+
+pub mod atomic;
+pub mod image;
+pub mod npy;
+pub mod safetensors;
+pub mod views;

@@ -1,0 +1,1 @@
+//! A minimal reader of NumPy `.npy` arrays (inside `.npz` archives).

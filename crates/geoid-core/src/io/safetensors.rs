@@ -1,0 +1,417 @@
+//! Reading and writing the safetensors format tensor by tensor.
+//!
+//! The format is an 8-byte little-endian header length, a JSON header (`name -> {dtype, shape,
+//! data_offsets}` plus `__metadata__` of strings) and the raw little-endian data. Reading one
+//! tensor at a time, straight from the file, keeps peak memory at the size of the tensors a
+//! command needs rather than twice the file; that matters at 128 views (a 600 MB geometry file).
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+use serde_json::{Map as JsonMap, Value};
+
+use crate::error::{Error, Result};
+use crate::io::atomic::write_atomic;
+
+/// Largest header this reader accepts, as the reference implementation does (100 MB).
+const MAX_HEADER: u64 = 100_000_000;
+
+/// One tensor's entry in the header.
+#[derive(Clone, Debug)]
+pub struct TensorInfo {
+    /// Safetensors dtype name (`F32`, `F16`, `BF16`, `F64`, `I32`, `I64`, `U8`, `BOOL`, ...).
+    pub dtype: String,
+    /// Dimensions.
+    pub shape: Vec<usize>,
+    begin: u64,
+    end: u64,
+}
+
+/// An open safetensors file whose header has been read.
+pub struct SafetensorsFile {
+    path: PathBuf,
+    file: File,
+    data_start: u64,
+    tensors: BTreeMap<String, TensorInfo>,
+    metadata: BTreeMap<String, String>,
+}
+
+fn dtype_size(dtype: &str) -> Option<usize> {
+    Some(match dtype {
+        "F64" | "I64" | "U64" => 8,
+        "F32" | "I32" | "U32" => 4,
+        "F16" | "BF16" | "I16" | "U16" => 2,
+        "U8" | "I8" | "BOOL" => 1,
+        _ => return None,
+    })
+}
+
+impl SafetensorsFile {
+    /// Opens `path` and parses its header.
+    pub fn open(path: &Path) -> Result<Self> {
+        let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
+        let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+        let mut len_bytes = [0u8; 8];
+        file.read_exact(&mut len_bytes).map_err(|_| {
+            Error::format(path, "not a safetensors file: shorter than its 8-byte header length")
+        })?;
+        let header_len = u64::from_le_bytes(len_bytes);
+        if header_len > MAX_HEADER || 8 + header_len > file_len {
+            return Err(Error::format(
+                path,
+                "not a safetensors file: the header length does not fit the file",
+            ));
+        }
+        let mut header = vec![0u8; header_len as usize];
+        file.read_exact(&mut header).map_err(|e| Error::io(path, e))?;
+        let json: JsonMap<String, Value> = serde_json::from_slice(&header)
+            .map_err(|e| Error::format(path, format!("safetensors header is not JSON: {e}")))?;
+        let data_start = 8 + header_len;
+        let data_len = file_len - data_start;
+        let mut tensors = BTreeMap::new();
+        let mut metadata = BTreeMap::new();
+        for (name, entry) in json {
+            if name == "__metadata__" {
+                if let Value::Object(m) = entry {
+                    for (k, v) in m {
+                        if let Value::String(s) = v {
+                            metadata.insert(k, s);
+                        }
+                    }
+                }
+                continue;
+            }
+            let bad = |what: &str| Error::format(path, format!("tensor `{name}`: {what}"));
+            let dtype = entry["dtype"].as_str().ok_or_else(|| bad("no dtype"))?.to_string();
+            let shape: Vec<usize> = entry["shape"]
+                .as_array()
+                .ok_or_else(|| bad("no shape"))?
+                .iter()
+                .map(|d| d.as_u64().map(|d| d as usize))
+                .collect::<Option<_>>()
+                .ok_or_else(|| bad("shape is not a list of sizes"))?;
+            let offs = entry["data_offsets"]
+                .as_array()
+                .filter(|a| a.len() == 2)
+                .and_then(|a| Some((a[0].as_u64()?, a[1].as_u64()?)))
+                .ok_or_else(|| bad("data_offsets is not [begin, end]"))?;
+            let size = dtype_size(&dtype).ok_or_else(|| bad(&format!("unsupported dtype {dtype}")))?;
+            let count: usize = shape.iter().product();
+            if offs.1 < offs.0 || offs.1 > data_len || (offs.1 - offs.0) as usize != count * size {
+                return Err(bad("data_offsets do not match its shape or lie outside the file"));
+            }
+            tensors.insert(
+                name,
+                TensorInfo {
+                    dtype,
+                    shape,
+                    begin: offs.0,
+                    end: offs.1,
+                },
+            );
+        }
+        Ok(SafetensorsFile {
+            path: path.to_path_buf(),
+            file,
+            data_start,
+            tensors,
+            metadata,
+        })
+    }
+
+    /// The file this was opened from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The header entry of a tensor, if present.
+    pub fn info(&self, name: &str) -> Option<&TensorInfo> {
+        self.tensors.get(name)
+    }
+
+    /// The names of all tensors, sorted.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.tensors.keys().map(|s| s.as_str())
+    }
+
+    /// A `__metadata__` entry.
+    pub fn metadata(&self, key: &str) -> Option<&str> {
+        self.metadata.get(key).map(|s| s.as_str())
+    }
+
+    fn raw(&mut self, name: &str) -> Result<(TensorInfo, Vec<u8>)> {
+        let info = self
+            .tensors
+            .get(name)
+            .cloned()
+            .ok_or_else(|| Error::format(&self.path, format!("has no tensor `{name}`")))?;
+        let mut buf = vec![0u8; (info.end - info.begin) as usize];
+        self.file
+            .seek(SeekFrom::Start(self.data_start + info.begin))
+            .and_then(|_| self.file.read_exact(&mut buf))
+            .map_err(|e| Error::io(&self.path, e))?;
+        Ok((info, buf))
+    }
+
+    /// A tensor converted to f32 (from F32, F16, BF16 or F64), with its shape.
+    pub fn read_f32(&mut self, name: &str) -> Result<(Vec<usize>, Vec<f32>)> {
+        let (info, buf) = self.raw(name)?;
+        let data = match info.dtype.as_str() {
+            "F32" => buf
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+            "F64" => buf
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32)
+                .collect(),
+            "F16" => buf
+                .chunks_exact(2)
+                .map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]])))
+                .collect(),
+            "BF16" => buf
+                .chunks_exact(2)
+                .map(|c| f32::from_bits((u16::from_le_bytes([c[0], c[1]]) as u32) << 16))
+                .collect(),
+            other => {
+                return Err(Error::format(
+                    &self.path,
+                    format!("tensor `{name}` is {other}, expected a float type"),
+                ))
+            }
+        };
+        Ok((info.shape, data))
+    }
+
+    /// A tensor converted to i64 (from I32, I64, U8, U32 or BOOL), with its shape.
+    pub fn read_i64(&mut self, name: &str) -> Result<(Vec<usize>, Vec<i64>)> {
+        let (info, buf) = self.raw(name)?;
+        let data = match info.dtype.as_str() {
+            "I32" => buf
+                .chunks_exact(4)
+                .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as i64)
+                .collect(),
+            "U32" => buf
+                .chunks_exact(4)
+                .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]) as i64)
+                .collect(),
+            "I64" => buf
+                .chunks_exact(8)
+                .map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes")))
+                .collect(),
+            "U8" | "BOOL" => buf.iter().map(|&b| b as i64).collect(),
+            other => {
+                return Err(Error::format(
+                    &self.path,
+                    format!("tensor `{name}` is {other}, expected an integer type"),
+                ))
+            }
+        };
+        Ok((info.shape, data))
+    }
+
+    /// A float tensor whose shape must equal `expected` (`None` = any size in that place).
+    pub fn read_f32_shaped(&mut self, name: &str, expected: &[Option<usize>]) -> Result<(Vec<usize>, Vec<f32>)> {
+        let (shape, data) = self.read_f32(name)?;
+        check_shape(&self.path, name, &shape, expected)?;
+        Ok((shape, data))
+    }
+}
+
+/// Checks `shape` against a pattern, with a message that shows both.
+pub fn check_shape(path: &Path, name: &str, shape: &[usize], expected: &[Option<usize>]) -> Result<()> {
+    let ok = shape.len() == expected.len()
+        && shape.iter().zip(expected).all(|(s, e)| e.is_none_or(|e| e == *s));
+    if ok {
+        return Ok(());
+    }
+    let want: Vec<String> = expected
+        .iter()
+        .map(|e| e.map_or("*".to_string(), |v| v.to_string()))
+        .collect();
+    Err(Error::format(
+        path,
+        format!("tensor `{name}` has shape {shape:?}, expected [{}]", want.join(", ")),
+    ))
+}
+
+/// IEEE half to single precision.
+fn f16_to_f32(h: u16) -> f32 {
+    let sign = ((h >> 15) as u32) << 31;
+    let exp = ((h >> 10) & 0x1f) as u32;
+    let frac = (h & 0x3ff) as u32;
+    let bits = match (exp, frac) {
+        (0, 0) => sign,
+        (0, _) => {
+            // Subnormal: value = frac * 2^-24.
+            let v = frac as f32 * (1.0 / 16_777_216.0);
+            return if sign != 0 { -v } else { v };
+        }
+        (0x1f, _) => sign | 0x7f80_0000 | (frac << 13),
+        _ => sign | ((exp + 112) << 23) | (frac << 13),
+    };
+    f32::from_bits(bits)
+}
+
+/// Data of one tensor to write, borrowed from the caller.
+pub enum TensorData<'a> {
+    /// Little-endian f32.
+    F32(&'a [f32]),
+    /// Little-endian i32.
+    I32(&'a [i32]),
+    /// Bytes.
+    U8(&'a [u8]),
+}
+
+impl TensorData<'_> {
+    fn dtype(&self) -> &'static str {
+        match self {
+            TensorData::F32(_) => "F32",
+            TensorData::I32(_) => "I32",
+            TensorData::U8(_) => "U8",
+        }
+    }
+
+    fn byte_len(&self) -> usize {
+        match self {
+            TensorData::F32(d) => d.len() * 4,
+            TensorData::I32(d) => d.len() * 4,
+            TensorData::U8(d) => d.len(),
+        }
+    }
+
+    fn write_to<W: Write>(&self, w: &mut W) -> std::io::Result<()> {
+        const CHUNK: usize = 16_384;
+        match self {
+            TensorData::F32(d) => {
+                for c in d.chunks(CHUNK) {
+                    let bytes: Vec<u8> = c.iter().flat_map(|v| v.to_le_bytes()).collect();
+                    w.write_all(&bytes)?;
+                }
+            }
+            TensorData::I32(d) => {
+                for c in d.chunks(CHUNK) {
+                    let bytes: Vec<u8> = c.iter().flat_map(|v| v.to_le_bytes()).collect();
+                    w.write_all(&bytes)?;
+                }
+            }
+            TensorData::U8(d) => w.write_all(d)?,
+        }
+        Ok(())
+    }
+}
+
+/// Collects tensors and metadata, then writes one safetensors file atomically.
+#[derive(Default)]
+pub struct SafetensorsWriter<'a> {
+    tensors: Vec<(String, Vec<usize>, TensorData<'a>)>,
+    metadata: BTreeMap<String, String>,
+}
+
+impl<'a> SafetensorsWriter<'a> {
+    /// An empty writer.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a tensor; its element count must equal the product of `shape`.
+    pub fn add(&mut self, name: &str, shape: &[usize], data: TensorData<'a>) {
+        let count: usize = shape.iter().product();
+        let size = dtype_size(data.dtype()).expect("known dtype");
+        assert_eq!(count * size, data.byte_len(), "tensor `{name}`: data does not match shape {shape:?}");
+        self.tensors.push((name.to_string(), shape.to_vec(), data));
+    }
+
+    /// Sets a `__metadata__` entry.
+    pub fn metadata(&mut self, key: &str, value: String) {
+        self.metadata.insert(key.to_string(), value);
+    }
+
+    /// Writes the file atomically. Tensors are laid out in name order, as the reference does.
+    pub fn write(mut self, path: &Path) -> Result<()> {
+        self.tensors.sort_by(|a, b| a.0.cmp(&b.0));
+        let mut header = JsonMap::new();
+        if !self.metadata.is_empty() {
+            let m: JsonMap<String, Value> = self
+                .metadata
+                .iter()
+                .map(|(k, v)| (k.clone(), Value::String(v.clone())))
+                .collect();
+            header.insert("__metadata__".into(), Value::Object(m));
+        }
+        let mut offset = 0usize;
+        for (name, shape, data) in &self.tensors {
+            let len = data.byte_len();
+            header.insert(
+                name.clone(),
+                serde_json::json!({
+                    "dtype": data.dtype(),
+                    "shape": shape,
+                    "data_offsets": [offset, offset + len],
+                }),
+            );
+            offset += len;
+        }
+        let mut header = serde_json::to_vec(&Value::Object(header)).expect("JSON of strings");
+        while header.len() % 8 != 0 {
+            header.push(b' ');
+        }
+        write_atomic(path, |w| {
+            w.write_all(&(header.len() as u64).to_le_bytes())?;
+            w.write_all(&header)?;
+            for (_, _, data) in &self.tensors {
+                data.write_to(w)?;
+            }
+            Ok(())
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_with_metadata_and_dtypes() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.safetensors");
+        let a = [1.5f32, -2.0, 3.25, 0.0, 7.0, 8.0];
+        let b = [1i32, -5];
+        let c = [0u8, 1, 1];
+        let mut w = SafetensorsWriter::new();
+        w.add("a", &[2, 3], TensorData::F32(&a));
+        w.add("b", &[2], TensorData::I32(&b));
+        w.add("c", &[3], TensorData::U8(&c));
+        w.metadata("views", "[]".into());
+        w.write(&p).unwrap();
+        let mut f = SafetensorsFile::open(&p).unwrap();
+        assert_eq!(f.metadata("views"), Some("[]"));
+        assert_eq!(f.read_f32("a").unwrap(), (vec![2, 3], a.to_vec()));
+        assert_eq!(f.read_i64("b").unwrap(), (vec![2], vec![1, -5]));
+        assert_eq!(f.read_i64("c").unwrap().1, vec![0, 1, 1]);
+        let err = f.read_f32_shaped("a", &[Some(3), None]).unwrap_err().to_string();
+        assert!(err.contains("shape [2, 3], expected [3, *]"), "{err}");
+        let err = f.read_f32("missing").unwrap_err().to_string();
+        assert!(err.contains("has no tensor `missing`"), "{err}");
+    }
+
+    #[test]
+    fn half_precision_values() {
+        assert_eq!(f16_to_f32(0x3c00), 1.0);
+        assert_eq!(f16_to_f32(0xc000), -2.0);
+        assert_eq!(f16_to_f32(0x3555), 0.333_251_95);
+        assert_eq!(f16_to_f32(0x0001), 5.960_464_5e-8);
+        assert!(f16_to_f32(0x7c00).is_infinite());
+    }
+
+    #[test]
+    fn garbage_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bad.safetensors");
+        std::fs::write(&p, b"hello").unwrap();
+        let err = SafetensorsFile::open(&p).err().unwrap().to_string();
+        assert!(err.contains("bad.safetensors") && err.contains("not a safetensors file"), "{err}");
+    }
+}

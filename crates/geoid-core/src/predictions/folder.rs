@@ -1,0 +1,1 @@
+//! The folder form of predictions: one subfolder per view holding albedo, roughness, metallic.
