@@ -115,7 +115,12 @@ impl Camera {
 
     /// A camera at `eye` looking at `target` with image-up roughly along `-up`'s opposite, i.e.
     /// world `up` appears upwards in the image (OpenCV y down).
-    pub fn look_at(eye: [f64; 3], target: [f64; 3], up: [f64; 3], intrinsic: [[f64; 3]; 3]) -> Self {
+    pub fn look_at(
+        eye: [f64; 3],
+        target: [f64; 3],
+        up: [f64; 3],
+        intrinsic: [[f64; 3]; 3],
+    ) -> Self {
         let z = normalize(sub(target, eye));
         let x = normalize(cross(z, up));
         let y = cross(z, x);
@@ -160,7 +165,11 @@ mod tests {
     #[test]
     fn identity_camera_projects_by_hand() {
         let cam = Camera {
-            extrinsic: [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]],
+            extrinsic: [
+                [1.0, 0.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ],
             intrinsic: k(),
         };
         // (1, -0.5, 2) -> x/z = 0.5, y/z = -0.25 -> u = 100, v = 15.
@@ -178,6 +187,8 @@ mod tests {
         let (u, v, z) = cam.project(p);
         assert!((u - 12.0).abs() < 1e-9 && (v - 71.0).abs() < 1e-9 && (z - 3.5).abs() < 1e-9);
         let c = cam.centre();
-        assert!((c[0] - 3.0).abs() < 1e-12 && (c[1] + 1.0).abs() < 1e-12 && (c[2] - 2.0).abs() < 1e-12);
+        assert!(
+            (c[0] - 3.0).abs() < 1e-12 && (c[1] + 1.0).abs() < 1e-12 && (c[2] - 2.0).abs() < 1e-12
+        );
     }
 }

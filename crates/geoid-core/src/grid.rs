@@ -138,11 +138,17 @@ mod tests {
         }
         // A hand-computed point: geometry (258.5, 258.5) is the image centre (499.5, 374.5)...
         let (iu, iv) = geo.to_image(258.5, 258.5);
-        assert!((iu - 499.5).abs() < 1e-9 && (iv - 374.5).abs() < 1e-9, "{iu} {iv}");
+        assert!(
+            (iu - 499.5).abs() < 1e-9 && (iv - 374.5).abs() < 1e-9,
+            "{iu} {iv}"
+        );
         // ... which is (255.5, 191.5) on a 512x384 prediction grid.
         let pred = ViewGrid::whole_image("a", 1000, 750, 512, 384);
         let (pu, pv) = pred.from_image(iu, iv);
-        assert!((pu - 255.5).abs() < 1e-9 && (pv - 191.5).abs() < 1e-9, "{pu} {pv}");
+        assert!(
+            (pu - 255.5).abs() < 1e-9 && (pv - 191.5).abs() < 1e-9,
+            "{pu} {pv}"
+        );
     }
 
     #[test]

@@ -6,6 +6,7 @@
 #![deny(missing_docs)]
 
 pub mod camera;
+pub mod consensus;
 pub mod error;
 pub mod evaluation;
 pub mod geometry;
@@ -14,5 +15,6 @@ pub mod io;
 pub mod map;
 pub mod predictions;
 pub mod rng;
+pub mod synthetic;
 
 pub use error::{Error, Result};

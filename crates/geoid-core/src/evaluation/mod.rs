@@ -1,3 +1,4 @@
 //! Evaluation: held-out cross-view consistency and quality against ground truth.
 
+pub mod consistency;
 pub mod quality;

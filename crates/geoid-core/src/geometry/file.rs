@@ -26,7 +26,8 @@ pub fn read(path: &Path) -> Result<Geometry> {
     let grid = [Some(s), Some(h), Some(w)];
     let (_, world_points_conf) = f.read_f32_shaped("world_points_conf", &grid)?;
     let depth = if f.info("depth").is_some_and(|i| i.shape.len() == 4) {
-        f.read_f32_shaped("depth", &[Some(s), Some(h), Some(w), Some(1)])?.1
+        f.read_f32_shaped("depth", &[Some(s), Some(h), Some(w), Some(1)])?
+            .1
     } else {
         f.read_f32_shaped("depth", &grid)?.1
     };
@@ -34,7 +35,12 @@ pub fn read(path: &Path) -> Result<Geometry> {
     let (_, extrinsic) = f.read_f32_shaped("extrinsic", &[Some(s), Some(3), Some(4)])?;
     let (_, intrinsic) = f.read_f32_shaped("intrinsic", &[Some(s), Some(3), Some(3)])?;
     let cameras = (0..s)
-        .map(|i| Camera::from_f32(&extrinsic[i * 12..(i + 1) * 12], &intrinsic[i * 9..(i + 1) * 9]))
+        .map(|i| {
+            Camera::from_f32(
+                &extrinsic[i * 12..(i + 1) * 12],
+                &intrinsic[i * 9..(i + 1) * 9],
+            )
+        })
         .collect();
     let parsed = parse_views(path, f.metadata(VIEWS_KEY), s, w, h)?;
     let g = Geometry {
@@ -47,7 +53,8 @@ pub fn read(path: &Path) -> Result<Geometry> {
         depth_conf,
         cameras,
     };
-    g.validate().map_err(|e| Error::format(path, e.to_string()))?;
+    g.validate()
+        .map_err(|e| Error::format(path, e.to_string()))?;
     Ok(g)
 }
 
@@ -58,8 +65,16 @@ pub fn write(path: &Path, g: &Geometry) -> Result<()> {
     let extrinsic: Vec<f32> = g.cameras.iter().flat_map(|c| c.extrinsic_f32()).collect();
     let intrinsic: Vec<f32> = g.cameras.iter().flat_map(|c| c.intrinsic_f32()).collect();
     let mut out = SafetensorsWriter::new();
-    out.add("world_points", &[s, h, w, 3], TensorData::F32(&g.world_points));
-    out.add("world_points_conf", &[s, h, w], TensorData::F32(&g.world_points_conf));
+    out.add(
+        "world_points",
+        &[s, h, w, 3],
+        TensorData::F32(&g.world_points),
+    );
+    out.add(
+        "world_points_conf",
+        &[s, h, w],
+        TensorData::F32(&g.world_points_conf),
+    );
     out.add("depth", &[s, h, w], TensorData::F32(&g.depth));
     out.add("depth_conf", &[s, h, w], TensorData::F32(&g.depth_conf));
     out.add("extrinsic", &[s, 3, 4], TensorData::F32(&extrinsic));

@@ -55,7 +55,10 @@ impl SafetensorsFile {
         let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
         let mut len_bytes = [0u8; 8];
         file.read_exact(&mut len_bytes).map_err(|_| {
-            Error::format(path, "not a safetensors file: shorter than its 8-byte header length")
+            Error::format(
+                path,
+                "not a safetensors file: shorter than its 8-byte header length",
+            )
         })?;
         let header_len = u64::from_le_bytes(len_bytes);
         if header_len > MAX_HEADER || 8 + header_len > file_len {
@@ -65,7 +68,8 @@ impl SafetensorsFile {
             ));
         }
         let mut header = vec![0u8; header_len as usize];
-        file.read_exact(&mut header).map_err(|e| Error::io(path, e))?;
+        file.read_exact(&mut header)
+            .map_err(|e| Error::io(path, e))?;
         let json: JsonMap<String, Value> = serde_json::from_slice(&header)
             .map_err(|e| Error::format(path, format!("safetensors header is not JSON: {e}")))?;
         let data_start = 8 + header_len;
@@ -84,7 +88,10 @@ impl SafetensorsFile {
                 continue;
             }
             let bad = |what: &str| Error::format(path, format!("tensor `{name}`: {what}"));
-            let dtype = entry["dtype"].as_str().ok_or_else(|| bad("no dtype"))?.to_string();
+            let dtype = entry["dtype"]
+                .as_str()
+                .ok_or_else(|| bad("no dtype"))?
+                .to_string();
             let shape: Vec<usize> = entry["shape"]
                 .as_array()
                 .ok_or_else(|| bad("no shape"))?
@@ -97,10 +104,13 @@ impl SafetensorsFile {
                 .filter(|a| a.len() == 2)
                 .and_then(|a| Some((a[0].as_u64()?, a[1].as_u64()?)))
                 .ok_or_else(|| bad("data_offsets is not [begin, end]"))?;
-            let size = dtype_size(&dtype).ok_or_else(|| bad(&format!("unsupported dtype {dtype}")))?;
+            let size =
+                dtype_size(&dtype).ok_or_else(|| bad(&format!("unsupported dtype {dtype}")))?;
             let count: usize = shape.iter().product();
             if offs.1 < offs.0 || offs.1 > data_len || (offs.1 - offs.0) as usize != count * size {
-                return Err(bad("data_offsets do not match its shape or lie outside the file"));
+                return Err(bad(
+                    "data_offsets do not match its shape or lie outside the file",
+                ));
             }
             tensors.insert(
                 name,
@@ -213,7 +223,11 @@ impl SafetensorsFile {
     }
 
     /// A float tensor whose shape must equal `expected` (`None` = any size in that place).
-    pub fn read_f32_shaped(&mut self, name: &str, expected: &[Option<usize>]) -> Result<(Vec<usize>, Vec<f32>)> {
+    pub fn read_f32_shaped(
+        &mut self,
+        name: &str,
+        expected: &[Option<usize>],
+    ) -> Result<(Vec<usize>, Vec<f32>)> {
         let (shape, data) = self.read_f32(name)?;
         check_shape(&self.path, name, &shape, expected)?;
         Ok((shape, data))
@@ -221,9 +235,17 @@ impl SafetensorsFile {
 }
 
 /// Checks `shape` against a pattern, with a message that shows both.
-pub fn check_shape(path: &Path, name: &str, shape: &[usize], expected: &[Option<usize>]) -> Result<()> {
+pub fn check_shape(
+    path: &Path,
+    name: &str,
+    shape: &[usize],
+    expected: &[Option<usize>],
+) -> Result<()> {
     let ok = shape.len() == expected.len()
-        && shape.iter().zip(expected).all(|(s, e)| e.is_none_or(|e| e == *s));
+        && shape
+            .iter()
+            .zip(expected)
+            .all(|(s, e)| e.is_none_or(|e| e == *s));
     if ok {
         return Ok(());
     }
@@ -233,7 +255,10 @@ pub fn check_shape(path: &Path, name: &str, shape: &[usize], expected: &[Option<
         .collect();
     Err(Error::format(
         path,
-        format!("tensor `{name}` has shape {shape:?}, expected [{}]", want.join(", ")),
+        format!(
+            "tensor `{name}` has shape {shape:?}, expected [{}]",
+            want.join(", ")
+        ),
     ))
 }
 
@@ -320,7 +345,11 @@ impl<'a> SafetensorsWriter<'a> {
     pub fn add(&mut self, name: &str, shape: &[usize], data: TensorData<'a>) {
         let count: usize = shape.iter().product();
         let size = dtype_size(data.dtype()).expect("known dtype");
-        assert_eq!(count * size, data.byte_len(), "tensor `{name}`: data does not match shape {shape:?}");
+        assert_eq!(
+            count * size,
+            data.byte_len(),
+            "tensor `{name}`: data does not match shape {shape:?}"
+        );
         self.tensors.push((name.to_string(), shape.to_vec(), data));
     }
 
@@ -391,7 +420,10 @@ mod tests {
         assert_eq!(f.read_f32("a").unwrap(), (vec![2, 3], a.to_vec()));
         assert_eq!(f.read_i64("b").unwrap(), (vec![2], vec![1, -5]));
         assert_eq!(f.read_i64("c").unwrap().1, vec![0, 1, 1]);
-        let err = f.read_f32_shaped("a", &[Some(3), None]).unwrap_err().to_string();
+        let err = f
+            .read_f32_shaped("a", &[Some(3), None])
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("shape [2, 3], expected [3, *]"), "{err}");
         let err = f.read_f32("missing").unwrap_err().to_string();
         assert!(err.contains("has no tensor `missing`"), "{err}");
@@ -412,6 +444,9 @@ mod tests {
         let p = dir.path().join("bad.safetensors");
         std::fs::write(&p, b"hello").unwrap();
         let err = SafetensorsFile::open(&p).err().unwrap().to_string();
-        assert!(err.contains("bad.safetensors") && err.contains("not a safetensors file"), "{err}");
+        assert!(
+            err.contains("bad.safetensors") && err.contains("not a safetensors file"),
+            "{err}"
+        );
     }
 }

@@ -32,9 +32,20 @@ pub fn parse_views(
             path.display()
         );
         let views = (0..count)
-            .map(|i| ViewGrid::whole_image(ViewGrid::default_name(i), grid_w as u32, grid_h as u32, grid_w, grid_h))
+            .map(|i| {
+                ViewGrid::whole_image(
+                    ViewGrid::default_name(i),
+                    grid_w as u32,
+                    grid_h as u32,
+                    grid_w,
+                    grid_h,
+                )
+            })
             .collect();
-        return Ok(ParsedViews { views, assumed: true });
+        return Ok(ParsedViews {
+            views,
+            assumed: true,
+        });
     };
     let views: Vec<ViewGrid> = serde_json::from_str(json).map_err(|e| {
         Error::format(
@@ -45,17 +56,26 @@ pub fn parse_views(
     if views.len() != count {
         return Err(Error::format(
             path,
-            format!("`views` metadata lists {} views but the tensors hold {count}", views.len()),
+            format!(
+                "`views` metadata lists {} views but the tensors hold {count}",
+                views.len()
+            ),
         ));
     }
     if let Some(bad) = views.iter().find(|v| !v.is_valid()) {
         return Err(Error::format(
             path,
-            format!("view `{}` has an invalid grid map (sizes must be > 0, scales > 0 and finite)", bad.name),
+            format!(
+                "view `{}` has an invalid grid map (sizes must be > 0, scales > 0 and finite)",
+                bad.name
+            ),
         ));
     }
     check_unique_names(path, &views)?;
-    Ok(ParsedViews { views, assumed: false })
+    Ok(ParsedViews {
+        views,
+        assumed: false,
+    })
 }
 
 /// View names must be unique: they are the key that matches views across files.
@@ -63,7 +83,10 @@ pub fn check_unique_names(path: &Path, views: &[ViewGrid]) -> Result<()> {
     let mut names: Vec<&str> = views.iter().map(|v| v.name.as_str()).collect();
     names.sort_unstable();
     if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
-        return Err(Error::format(path, format!("view name `{}` appears twice", w[0])));
+        return Err(Error::format(
+            path,
+            format!("view name `{}` appears twice", w[0]),
+        ));
     }
     Ok(())
 }

@@ -26,13 +26,19 @@ pub fn read(path: &Path) -> Result<Predictions> {
         };
         if !ok {
             let want = if c == 3 { "[S, h, w, 3]" } else { "[S, h, w]" };
-            return Err(Error::format(path, format!("tensor `{}` has shape {shape:?}, expected {want}", m.name())));
+            return Err(Error::format(
+                path,
+                format!("tensor `{}` has shape {shape:?}, expected {want}", m.name()),
+            ));
         }
         let d = (shape[0], shape[1], shape[2]);
         if let Some(prev) = dims.filter(|p| *p != d) {
             return Err(Error::format(
                 path,
-                format!("tensor `{}` is [S, h, w] = {d:?} but an earlier modality is {prev:?}", m.name()),
+                format!(
+                    "tensor `{}` is [S, h, w] = {d:?} but an earlier modality is {prev:?}",
+                    m.name()
+                ),
             ));
         }
         dims = Some(d);
@@ -49,7 +55,10 @@ pub fn read(path: &Path) -> Result<Predictions> {
         );
     }
     let Some((s, h, w)) = dims else {
-        return Err(Error::format(path, "holds none of the tensors `albedo`, `roughness`, `metallic`"));
+        return Err(Error::format(
+            path,
+            "holds none of the tensors `albedo`, `roughness`, `metallic`",
+        ));
     };
     let parsed = parse_views(path, f.metadata(VIEWS_KEY), s, w, h)?;
     let p = Predictions {
@@ -66,7 +75,9 @@ pub fn write(path: &Path, p: &Predictions) -> Result<()> {
     p.validate(path)?;
     let s = p.views.len();
     let Some((w, h)) = (0..s).map(|i| p.size_of(i)).next().flatten() else {
-        return Err(Error::input("predictions: nothing to write (no modality, or no views)"));
+        return Err(Error::input(
+            "predictions: nothing to write (no modality, or no views)",
+        ));
     };
     if (0..s).any(|i| p.size_of(i) != Some((w, h))) {
         return Err(Error::input(
@@ -76,11 +87,24 @@ pub fn write(path: &Path, p: &Predictions) -> Result<()> {
     let flat: Vec<(Modality, Vec<f32>)> = p
         .modalities()
         .into_iter()
-        .map(|m| (m, p.get(m).expect("present").iter().flat_map(|map| map.data.iter().copied()).collect()))
+        .map(|m| {
+            (
+                m,
+                p.get(m)
+                    .expect("present")
+                    .iter()
+                    .flat_map(|map| map.data.iter().copied())
+                    .collect(),
+            )
+        })
         .collect();
     let mut out = SafetensorsWriter::new();
     for (m, data) in &flat {
-        let shape: Vec<usize> = if m.channels() == 3 { vec![s, h, w, 3] } else { vec![s, h, w] };
+        let shape: Vec<usize> = if m.channels() == 3 {
+            vec![s, h, w, 3]
+        } else {
+            vec![s, h, w]
+        };
         out.add(m.name(), &shape, TensorData::F32(data));
     }
     out.metadata(VIEWS_KEY, views_json(&p.views));

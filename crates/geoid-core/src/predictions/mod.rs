@@ -72,7 +72,10 @@ impl Predictions {
 
     /// The modalities present.
     pub fn modalities(&self) -> Vec<Modality> {
-        Modality::ALL.into_iter().filter(|m| self.get(*m).is_some()).collect()
+        Modality::ALL
+            .into_iter()
+            .filter(|m| self.get(*m).is_some())
+            .collect()
     }
 
     /// Checks channel counts and that each view's maps share one size.
@@ -82,7 +85,12 @@ impl Predictions {
             if maps.len() != self.views.len() {
                 return Err(Error::format(
                     source,
-                    format!("{} has {} views, the file lists {}", m.name(), maps.len(), self.views.len()),
+                    format!(
+                        "{} has {} views, the file lists {}",
+                        m.name(),
+                        maps.len(),
+                        self.views.len()
+                    ),
                 ));
             }
             for (map, view) in maps.iter().zip(&self.views) {
@@ -98,8 +106,18 @@ impl Predictions {
                         ),
                     ));
                 }
-                if map.data.len() != map.width * map.height * map.channels || map.width == 0 || map.height == 0 {
-                    return Err(Error::format(source, format!("view `{}`: {} map is empty or malformed", view.name, m.name())));
+                if map.data.len() != map.width * map.height * map.channels
+                    || map.width == 0
+                    || map.height == 0
+                {
+                    return Err(Error::format(
+                        source,
+                        format!(
+                            "view `{}`: {} map is empty or malformed",
+                            view.name,
+                            m.name()
+                        ),
+                    ));
                 }
             }
         }
@@ -124,12 +142,10 @@ impl Predictions {
 
     /// Size `(width, height)` of view `i`'s maps, if any modality is present.
     pub fn size_of(&self, i: usize) -> Option<(usize, usize)> {
-        self.modalities()
-            .first()
-            .map(|m| {
-                let map = &self.get(*m).expect("present")[i];
-                (map.width, map.height)
-            })
+        self.modalities().first().map(|m| {
+            let map = &self.get(*m).expect("present")[i];
+            (map.width, map.height)
+        })
     }
 
     /// Reorders the views to follow `reference` (the geometry's views): by name, or by order when
@@ -182,7 +198,9 @@ impl Predictions {
         };
         for (k, (&i, r)) in order.iter().zip(reference).enumerate() {
             let v = if grids_assumed {
-                let (w, h) = out.size_of(k).unwrap_or((r.image_width as usize, r.image_height as usize));
+                let (w, h) = out
+                    .size_of(k)
+                    .unwrap_or((r.image_width as usize, r.image_height as usize));
                 ViewGrid::whole_image(r.name.clone(), r.image_width, r.image_height, w, h)
             } else {
                 let v = views[i].clone();

@@ -1,0 +1,281 @@
+//! The median nearest-neighbour distance d~ of the pooled cloud, which sets the voxel side
+//! `delta = alpha * d~` (section 3.3).
+//!
+//! Exact over the full cloud is too slow at millions of points, so the median is taken over a
+//! seeded sample of query points - but every query is answered exactly against the FULL cloud.
+//! Subsampling the cloud itself would inflate the distances. The search uses a uniform grid whose
+//! cell size only affects speed: rings of cells are searched until no unsearched cell can hold a
+//! closer point, so each answer is exact.
+
+use rayon::prelude::*;
+
+use crate::consensus::robust::median;
+
+/// Bits per axis of a packed cell key.
+const KEY_BITS: u32 = 21;
+const KEY_MAX: i64 = (1 << KEY_BITS) - 1;
+
+/// A uniform grid over a point cloud: point indices sorted by cell.
+struct CellGrid<'a> {
+    points: &'a [[f32; 3]],
+    origin: [f64; 3],
+    cell: f64,
+    dims: [i64; 3],
+    keys: Vec<u64>,
+    starts: Vec<u32>,
+    order: Vec<u32>,
+}
+
+fn pack(c: [i64; 3]) -> u64 {
+    ((c[0] as u64) << (2 * KEY_BITS)) | ((c[1] as u64) << KEY_BITS) | c[2] as u64
+}
+
+impl<'a> CellGrid<'a> {
+    fn new(points: &'a [[f32; 3]], lo: [f64; 3], hi: [f64; 3], cell: f64) -> Self {
+        let dims = std::array::from_fn(|k| {
+            (((hi[k] - lo[k]) / cell).floor() as i64 + 1).clamp(1, KEY_MAX + 1)
+        });
+        let mut grid = CellGrid {
+            points,
+            origin: lo,
+            cell,
+            dims,
+            keys: Vec::new(),
+            starts: Vec::new(),
+            order: Vec::new(),
+        };
+        let mut pairs: Vec<(u64, u32)> = points
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| (pack(grid.cell_of(p)), i as u32))
+            .collect();
+        pairs.par_sort_unstable();
+        let mut keys = Vec::new();
+        let mut starts = Vec::new();
+        for (i, &(k, _)) in pairs.iter().enumerate() {
+            if keys.last() != Some(&k) {
+                keys.push(k);
+                starts.push(i as u32);
+            }
+        }
+        starts.push(pairs.len() as u32);
+        grid.order = pairs.into_iter().map(|(_, i)| i).collect();
+        grid.keys = keys;
+        grid.starts = starts;
+        grid
+    }
+
+    /// Cell coordinates, clamped to the grid: a clamped point is farther than its cell says, so
+    /// the ring bound below stays valid.
+    fn cell_of(&self, p: &[f32; 3]) -> [i64; 3] {
+        std::array::from_fn(|k| {
+            (((p[k] as f64 - self.origin[k]) / self.cell).floor() as i64).clamp(0, self.dims[k] - 1)
+        })
+    }
+
+    fn cell_points(&self, c: [i64; 3]) -> &[u32] {
+        match self.keys.binary_search(&pack(c)) {
+            Ok(i) => &self.order[self.starts[i] as usize..self.starts[i + 1] as usize],
+            Err(_) => &[],
+        }
+    }
+
+    /// Exact distance from point `q` to its nearest other point when it lies within `rings`
+    /// rings of cells; `None` when it may lie farther (then it is at least `rings * cell` away).
+    fn nearest(&self, q: usize, rings: i64) -> Option<f64> {
+        let p = self.points[q];
+        let c = self.cell_of(&p);
+        let mut best = f64::INFINITY;
+        for r in 0..=rings {
+            for dx in -r..=r {
+                for dy in -r..=r {
+                    let on_shell = dx.abs() == r || dy.abs() == r;
+                    let mut dz = -r;
+                    while dz <= r {
+                        self.scan_cell([c[0] + dx, c[1] + dy, c[2] + dz], q, &p, &mut best);
+                        // Inside the shell's x-y extent only the two z faces are new.
+                        dz += if on_shell || r == 0 { 1 } else { 2 * r };
+                    }
+                }
+            }
+            // Every point outside the searched block is at least r cells away.
+            if best.is_finite() && best.sqrt() <= r as f64 * self.cell {
+                return Some(best.sqrt());
+            }
+        }
+        None
+    }
+
+    fn scan_cell(&self, cc: [i64; 3], q: usize, p: &[f32; 3], best: &mut f64) {
+        if (0..3).any(|k| cc[k] < 0 || cc[k] >= self.dims[k]) {
+            return;
+        }
+        for &j in self.cell_points(cc) {
+            if j as usize != q {
+                let o = self.points[j as usize];
+                let d2: f64 = (0..3).map(|k| (o[k] as f64 - p[k] as f64).powi(2)).sum();
+                *best = best.min(d2);
+            }
+        }
+    }
+}
+
+/// Rings searched per query before the query is set aside as "far": the median only needs the
+/// queries below it answered exactly.
+const RINGS: i64 = 3;
+
+/// Median over `queries` of each query point's exact nearest-neighbour distance in `points`.
+/// Returns `None` when fewer than two points exist.
+pub fn median_nn_distance(points: &[[f32; 3]], queries: &[usize]) -> Option<f64> {
+    if points.len() < 2 || queries.is_empty() {
+        return None;
+    }
+    let (lo, hi) = bounds(points);
+    let mut cell = cell_size(lo, hi, points.len());
+    let longest = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+    loop {
+        let grid = CellGrid::new(points, lo, hi, cell);
+        // Far queries count as +inf: the median is exact as long as it lands on a near one.
+        let mut d: Vec<f32> = queries
+            .par_iter()
+            .map(|&q| grid.nearest(q, RINGS).map_or(f32::INFINITY, |d| d as f32))
+            .collect();
+        let m = median(&mut d)?;
+        if m.is_finite() {
+            return Some(m as f64);
+        }
+        if cell * RINGS as f64 > 2.0 * longest {
+            // Every cell was searched: the remaining queries have no other point at all.
+            return None;
+        }
+        cell *= 4.0;
+    }
+}
+
+fn bounds(points: &[[f32; 3]]) -> ([f64; 3], [f64; 3]) {
+    points
+        .par_iter()
+        .fold(
+            || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
+            |(mut lo, mut hi), p| {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(p[k] as f64);
+                    hi[k] = hi[k].max(p[k] as f64);
+                }
+                (lo, hi)
+            },
+        )
+        .reduce(
+            || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
+            |a, b| {
+                (
+                    std::array::from_fn(|k| a.0[k].min(b.0[k])),
+                    std::array::from_fn(|k| a.1[k].max(b.1[k])),
+                )
+            },
+        )
+}
+
+/// A cell size that holds a handful of points per cell for clouds that sample surfaces (as
+/// depth-map clouds do): the area of the bounding box's faces spread over the points gives the
+/// expected spacing. Only speed depends on it.
+fn cell_size(lo: [f64; 3], hi: [f64; 3], n: usize) -> f64 {
+    let e: [f64; 3] = std::array::from_fn(|k| (hi[k] - lo[k]).max(0.0));
+    let area = e[0] * e[1] + e[1] * e[2] + e[2] * e[0];
+    let longest = e.iter().copied().fold(0.0, f64::max);
+    let spacing = if area > 0.0 {
+        (area / n as f64).sqrt()
+    } else {
+        longest / n as f64
+    };
+    let floor = longest / KEY_MAX as f64;
+    (2.0 * spacing).max(floor).max(f64::MIN_POSITIVE)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    fn brute_force(points: &[[f32; 3]]) -> Vec<f32> {
+        (0..points.len())
+            .map(|i| {
+                let mut best = f64::INFINITY;
+                for (j, o) in points.iter().enumerate() {
+                    if i != j {
+                        let d: f64 = (0..3)
+                            .map(|k| (o[k] as f64 - points[i][k] as f64).powi(2))
+                            .sum();
+                        best = best.min(d);
+                    }
+                }
+                best.sqrt() as f32
+            })
+            .collect()
+    }
+
+    /// A surface cloud: a noisy floor plane and a sphere, plus far outliers.
+    fn cloud(n: usize) -> Vec<[f32; 3]> {
+        let mut r = SplitMix64::new(3);
+        let mut pts = Vec::with_capacity(n);
+        for i in 0..n {
+            let p = if i % 3 == 0 {
+                let (a, b) = (
+                    r.next_f64() * std::f64::consts::TAU,
+                    (2.0 * r.next_f64() - 1.0).acos(),
+                );
+                [b.sin() * a.cos(), b.sin() * a.sin() + 0.2, b.cos() + 1.5]
+            } else if i % 500 == 7 {
+                [r.next_f64() * 50.0, -20.0, r.next_f64() * 30.0]
+            } else {
+                [
+                    4.0 * r.next_f64() - 2.0,
+                    1.0 + 0.002 * r.next_normal(),
+                    4.0 * r.next_f64(),
+                ]
+            };
+            pts.push(p.map(|x| x as f32));
+        }
+        pts
+    }
+
+    #[test]
+    fn all_queries_give_the_exact_median() {
+        let pts = cloud(3000);
+        let mut exact = brute_force(&pts);
+        let exact = median(&mut exact).unwrap() as f64;
+        let all: Vec<usize> = (0..pts.len()).collect();
+        let est = median_nn_distance(&pts, &all).unwrap();
+        assert!((est - exact).abs() <= 1e-9 * exact, "{est} vs {exact}");
+    }
+
+    #[test]
+    fn sampled_queries_are_within_2_percent_of_exact() {
+        let pts = cloud(12_000);
+        let mut exact = brute_force(&pts);
+        let exact = median(&mut exact).unwrap() as f64;
+        let queries = SplitMix64::new(11).choose(pts.len(), 4000);
+        let est = median_nn_distance(&pts, &queries).unwrap();
+        let rel = (est - exact).abs() / exact;
+        assert!(
+            rel < 0.02,
+            "estimate {est}, exact {exact}, relative error {rel}"
+        );
+    }
+
+    #[test]
+    fn degenerate_clouds() {
+        assert_eq!(median_nn_distance(&[[0.0; 3]], &[0]), None);
+        // Duplicates: the nearest other point is at distance 0.
+        assert_eq!(
+            median_nn_distance(&[[1.0; 3], [1.0; 3], [1.0; 3]], &[0, 1, 2]),
+            Some(0.0)
+        );
+        // A line of points one unit apart (zero-area bounding box).
+        let line: Vec<[f32; 3]> = (0..50).map(|i| [i as f32, 0.0, 0.0]).collect();
+        assert_eq!(
+            median_nn_distance(&line, &(0..50).collect::<Vec<_>>()),
+            Some(1.0)
+        );
+    }
+}

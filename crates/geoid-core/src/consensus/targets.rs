@@ -1,0 +1,70 @@
+//! Outlier rejection and weights of the guidance targets (section 3.3, method.md phase 2 steps
+//! 7-8).
+
+/// Default outlier multiple k: a visible pair deviating by more than k sigma gets no target.
+pub const OUTLIER_K: f64 = 3.0;
+/// Default floor on sigma, so a voxel where all views agree gets a finite weight.
+pub const SIGMA_FLOOR: f64 = 0.01;
+
+/// The view-count term ln(1 + |V(v)|) shared by the observation and target weights.
+pub fn view_term(n_views: u32) -> f64 {
+    (1.0 + n_views as f64).ln()
+}
+
+/// Observation weight in the weighted median: `w_j = c_j ln(1 + |V(v)|)`.
+pub fn observation_weight(conf: f32, n_views: u32) -> f32 {
+    (conf as f64 * view_term(n_views)) as f32
+}
+
+/// Whether a view's own value deviates from the consensus by more than `k max(sigma, floor)` in
+/// any channel.
+pub fn is_outlier(value: &[f32], consensus: &[f32], sigma: &[f32], k: f64, floor: f64) -> bool {
+    value
+        .iter()
+        .zip(consensus)
+        .zip(sigma)
+        .any(|((&y, &s), &sd)| (y as f64 - s as f64).abs() > k * (sd as f64).max(floor))
+}
+
+/// Target weight `ln(1 + |V(v)|) / max(mean sigma, floor)`.
+pub fn target_weight(n_views: u32, sigma: &[f32], floor: f64) -> f32 {
+    let mean = sigma.iter().map(|&s| s as f64).sum::<f64>() / sigma.len().max(1) as f64;
+    (view_term(n_views) / mean.max(floor)) as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weights_by_hand() {
+        // 3 views: ln 4 = 1.3862944; confidence 2 -> 2.7725887.
+        assert!((observation_weight(2.0, 3) - 2.772_588_7).abs() < 1e-6);
+        // Sigmas 0.1, 0.2, 0.3 -> mean 0.2 -> ln 4 / 0.2 = 6.931472.
+        assert!((target_weight(3, &[0.1, 0.2, 0.3], 0.01) - 6.931_472).abs() < 1e-5);
+        // All agree (sigma 0): the floor 0.01 gives ln 4 / 0.01 = 138.62944.
+        assert!((target_weight(3, &[0.0], 0.01) - 138.629_44).abs() < 1e-3);
+    }
+
+    #[test]
+    fn outlier_rule_by_hand() {
+        // sigma 0.1, k 3 -> band 0.3 around 0.5.
+        assert!(!is_outlier(&[0.79], &[0.5], &[0.1], 3.0, 0.01));
+        assert!(is_outlier(&[0.81], &[0.5], &[0.1], 3.0, 0.01));
+        // Any channel decides: the third is off by 0.04 > 3 * max(0.0, 0.01) = 0.03.
+        assert!(is_outlier(
+            &[0.5, 0.5, 0.54],
+            &[0.5, 0.5, 0.5],
+            &[0.2, 0.2, 0.0],
+            3.0,
+            0.01
+        ));
+        assert!(!is_outlier(
+            &[0.5, 0.5, 0.52],
+            &[0.5, 0.5, 0.5],
+            &[0.2, 0.2, 0.0],
+            3.0,
+            0.01
+        ));
+    }
+}

@@ -1,0 +1,239 @@
+//! Axis-aligned voxels over the pooled cloud (section 3.3): index `floor(x / delta)` per axis
+//! with the world origin as grid origin, so the same voxel has the same index in any tool; voxels
+//! seen by fewer than `n_min` distinct views are dropped; a seeded share is held out.
+
+use rayon::prelude::*;
+
+use crate::rng::mix64;
+
+/// Default minimum number of distinct views per voxel (section 3.3).
+pub const N_MIN: usize = 2;
+/// Default share of voxels held out for evaluation (section 3.5).
+pub const HOLDOUT: f64 = 0.2;
+
+const AXIS_BITS: u32 = 21;
+const AXIS_HALF: i64 = 1 << (AXIS_BITS - 1);
+
+/// The retained points: one observation per point, with where it came from.
+#[derive(Clone, Debug, Default)]
+pub struct Observations {
+    /// World position.
+    pub pos: Vec<[f32; 3]>,
+    /// Originating view.
+    pub view: Vec<u32>,
+    /// Pixel on the originating view's geometry grid, `y * W + x`.
+    pub pixel: Vec<u32>,
+    /// Point confidence.
+    pub conf: Vec<f32>,
+}
+
+impl Observations {
+    /// Number of observations.
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+}
+
+/// Voxels that passed the `n_min` test, in ascending order of their packed index.
+#[derive(Clone, Debug, Default)]
+pub struct Voxels {
+    /// Side length delta.
+    pub size: f64,
+    /// Integer index per axis.
+    pub index: Vec<[i32; 3]>,
+    /// Distinct views |V(v)| per voxel.
+    pub n_views: Vec<u32>,
+    /// Observation indices of voxel `v`: `members[starts[v]..starts[v + 1]]`.
+    pub starts: Vec<u32>,
+    /// Observation indices grouped by voxel.
+    pub members: Vec<u32>,
+    /// Voxels dropped for having fewer than `n_min` views.
+    pub dropped_sparse: usize,
+    /// Observations whose index does not fit the grid (points absurdly far from the origin).
+    pub out_of_range: usize,
+}
+
+impl Voxels {
+    /// Number of voxels.
+    pub fn len(&self) -> usize {
+        self.index.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.index.is_empty()
+    }
+
+    /// Observations of voxel `v`.
+    pub fn members_of(&self, v: usize) -> &[u32] {
+        &self.members[self.starts[v] as usize..self.starts[v + 1] as usize]
+    }
+
+    /// World position of voxel `v`'s centre.
+    pub fn centre(&self, v: usize) -> [f64; 3] {
+        self.index[v].map(|i| (i as f64 + 0.5) * self.size)
+    }
+}
+
+fn key_of(p: &[f32; 3], size: f64) -> Option<u64> {
+    let mut key = 0u64;
+    for &x in p {
+        let i = (x as f64 / size).floor();
+        if !(i >= -(AXIS_HALF as f64) && i < AXIS_HALF as f64) {
+            return None;
+        }
+        key = (key << AXIS_BITS) | (i as i64 + AXIS_HALF) as u64;
+    }
+    Some(key)
+}
+
+fn unpack(key: u64) -> [i32; 3] {
+    let mask = (1u64 << AXIS_BITS) - 1;
+    [2, 1, 0].map(|k| (((key >> (k * AXIS_BITS)) & mask) as i64 - AXIS_HALF) as i32)
+}
+
+/// Groups observations into voxels of side `size` and keeps those seen by >= `n_min` views.
+pub fn voxelize(obs: &Observations, size: f64, n_min: usize) -> Voxels {
+    let mut pairs: Vec<(u64, u32)> = obs
+        .pos
+        .par_iter()
+        .enumerate()
+        .filter_map(|(i, p)| key_of(p, size).map(|k| (k, i as u32)))
+        .collect();
+    let out_of_range = obs.len() - pairs.len();
+    pairs.par_sort_unstable();
+    let mut bounds = Vec::new();
+    for i in 0..pairs.len() {
+        if i == 0 || pairs[i].0 != pairs[i - 1].0 {
+            bounds.push(i);
+        }
+    }
+    bounds.push(pairs.len());
+    let groups = bounds.len() - 1;
+    let n_views: Vec<u32> = (0..groups)
+        .into_par_iter()
+        .map_init(Vec::new, |views: &mut Vec<u32>, g| {
+            views.clear();
+            views.extend(
+                pairs[bounds[g]..bounds[g + 1]]
+                    .iter()
+                    .map(|&(_, i)| obs.view[i as usize]),
+            );
+            views.sort_unstable();
+            views.dedup();
+            views.len() as u32
+        })
+        .collect();
+    let mut vox = Voxels {
+        size,
+        out_of_range,
+        ..Default::default()
+    };
+    vox.starts.push(0);
+    for g in 0..groups {
+        if (n_views[g] as usize) < n_min.max(1) {
+            vox.dropped_sparse += 1;
+            continue;
+        }
+        let run = &pairs[bounds[g]..bounds[g + 1]];
+        vox.index.push(unpack(run[0].0));
+        vox.n_views.push(n_views[g]);
+        vox.members.extend(run.iter().map(|&(_, i)| i));
+        vox.starts.push(vox.members.len() as u32);
+    }
+    vox
+}
+
+/// The held-out flags: the `round(share * N)` voxels with the smallest seeded hash of their
+/// integer index. Keyed by the index, so the split does not depend on view order and is the
+/// same for the same voxel in any run with the same seed and voxel size.
+pub fn split_heldout(index: &[[i32; 3]], share: f64, seed: u64) -> Vec<bool> {
+    let n = index.len();
+    let k = ((share.clamp(0.0, 1.0) * n as f64).round() as usize).min(n);
+    let salt = mix64(seed ^ 0x6765_6f69_642d_686f);
+    let mut ranked: Vec<(u64, u32)> = index
+        .iter()
+        .enumerate()
+        .map(|(v, ix)| {
+            let packed = ix.iter().fold(0u64, |acc, &i| {
+                (acc << AXIS_BITS) | (i as i64 + AXIS_HALF) as u64
+            });
+            (mix64(packed ^ salt), v as u32)
+        })
+        .collect();
+    ranked.par_sort_unstable();
+    let mut out = vec![false; n];
+    for &(_, v) in &ranked[..k] {
+        out[v as usize] = true;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn obs(points: &[([f32; 3], u32)]) -> Observations {
+        Observations {
+            pos: points.iter().map(|p| p.0).collect(),
+            view: points.iter().map(|p| p.1).collect(),
+            pixel: (0..points.len() as u32).collect(),
+            conf: vec![1.0; points.len()],
+        }
+    }
+
+    #[test]
+    fn index_is_floor_with_world_origin() {
+        // Size 0.5: x = -0.1 -> -1, 0.49 -> 0, 0.5 -> 1, -0.5 -> -1, -0.51 -> -2.
+        for (x, want) in [(-0.1f32, -1), (0.49, 0), (0.5, 1), (-0.5, -1), (-0.51, -2)] {
+            assert_eq!(
+                unpack(key_of(&[x, 0.0, 0.0], 0.5).unwrap())[0],
+                want,
+                "x = {x}"
+            );
+        }
+        assert_eq!(key_of(&[1e9, 0.0, 0.0], 0.001), None);
+    }
+
+    #[test]
+    fn n_min_drops_single_view_voxels() {
+        let o = obs(&[
+            ([0.1, 0.1, 0.1], 0),
+            ([0.2, 0.2, 0.2], 1),
+            ([0.3, 0.1, 0.2], 1),
+            ([1.1, 0.1, 0.1], 0),
+            ([1.2, 0.1, 0.1], 0),
+            ([-0.2, 0.1, 0.1], 2),
+            ([-0.3, 0.1, 0.1], 3),
+        ]);
+        let v = voxelize(&o, 1.0, 2);
+        assert_eq!(v.index, vec![[-1, 0, 0], [0, 0, 0]]);
+        assert_eq!(v.n_views, vec![2, 2]);
+        assert_eq!(v.dropped_sparse, 1);
+        let mut m: Vec<u32> = v.members_of(1).to_vec();
+        m.sort();
+        assert_eq!(m, vec![0, 1, 2]);
+        assert_eq!(v.centre(0), [-0.5, 0.5, 0.5]);
+    }
+
+    #[test]
+    fn heldout_share_is_exact_and_seeded() {
+        let index: Vec<[i32; 3]> = (0..1000).map(|i| [i, -i, i / 7]).collect();
+        let a = split_heldout(&index, 0.2, 1);
+        assert_eq!(a.iter().filter(|&&h| h).count(), 200);
+        assert_eq!(a, split_heldout(&index, 0.2, 1));
+        assert_ne!(a, split_heldout(&index, 0.2, 2));
+        // Keyed by index: the same voxels in another order get the same flags.
+        let mut rev = index.clone();
+        rev.reverse();
+        let b = split_heldout(&rev, 0.2, 1);
+        let mut b_rev = b.clone();
+        b_rev.reverse();
+        assert_eq!(a, b_rev);
+    }
+}
