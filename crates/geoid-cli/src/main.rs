@@ -1,1 +1,70 @@
-fn main() {}
+//! `geoid`: consistent intrinsic decompositions (albedo, roughness, metallicity) across an
+//! unordered set of photos of one scene (Geo-ID). This binary only parses, wires and reports;
+//! the method lives in `geoid-core`.
+
+mod commands;
+mod inputs;
+mod progress;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use tracing_subscriber::EnvFilter;
+
+/// Geo-ID: make per-view intrinsic predictions consistent across views through a voxel
+/// consensus over the scene geometry.
+#[derive(Parser)]
+#[command(name = "geoid", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    /// More log output (-v debug, -vv trace). RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Only warnings and errors.
+    #[arg(short, long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Phase 2: voxel consensus and per-view guidance targets from geometry + predictions.
+    Consensus(commands::consensus::Args),
+    /// Score any predictions for cross-view consistency on a consensus file's voxels (and
+    /// against ground truth with --gt).
+    Eval(commands::eval::Args),
+    /// Write a synthetic scene (geometry, perturbed predictions, true maps) with known answers.
+    Synth(commands::synth::Args),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(commands::bench::Bench),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let level = match (cli.quiet, cli.verbose) {
+        (true, _) => "warn",
+        (false, 0) => "info",
+        (false, 1) => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    let result = match cli.command {
+        Command::Consensus(a) => commands::consensus::run(a),
+        Command::Eval(a) => commands::eval::run(a),
+        Command::Synth(a) => commands::synth::run(a),
+        Command::Bench(b) => commands::bench::run(b),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -95,6 +95,7 @@ fn consensus_file_round_trips_with_summary() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("c.safetensors");
     file::write(&path, &c).unwrap();
+    file::write_summary(&path, &c.summary).unwrap();
     let back = file::read(&path).unwrap();
     assert_eq!(back, c);
     let json: serde_json::Value =

@@ -24,7 +24,8 @@ fn flat2(v: &[[f32; 2]]) -> Vec<f32> {
     v.iter().flatten().copied().collect()
 }
 
-/// Writes the consensus atomically, and its summary as JSON at the same path with `.json`.
+/// Writes the consensus atomically (its summary goes into the metadata too; the JSON next to it
+/// is [`write_summary`]'s, so a caller can add what it measured after this write).
 pub fn write(path: &Path, c: &Consensus) -> Result<()> {
     let n = c.len();
     let index: Vec<i32> = c.voxel_index.iter().flatten().copied().collect();
@@ -106,9 +107,14 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
         serde_json::to_string(&c.config).expect("config serialises"),
     );
     let summary = serde_json::to_string_pretty(&c.summary).expect("summary serialises");
-    out.metadata("summary", summary.clone());
-    out.write(path)?;
-    crate::io::atomic::write_bytes_atomic(&summary_path(path), summary.as_bytes())
+    out.metadata("summary", summary);
+    out.write(path)
+}
+
+/// Writes the JSON summary next to a consensus file (same path, `.json`), atomically.
+pub fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
+    let text = serde_json::to_string_pretty(summary).expect("summary serialises");
+    crate::io::atomic::write_bytes_atomic(&summary_path(path), text.as_bytes())
 }
 
 /// Where the JSON summary of a consensus file goes: the same path with `.json`.

@@ -143,6 +143,21 @@ pub struct StageSeconds {
     pub visibility: f64,
     /// Outlier rejection and weights.
     pub targets: f64,
+    /// Writing the consensus file (filled in by the caller).
+    pub write: f64,
+}
+
+impl StageSeconds {
+    /// Load through targets: the end-to-end time of phase 2 without the output write.
+    pub fn total(&self) -> f64 {
+        self.load
+            + self.filter
+            + self.voxel_size
+            + self.voxels
+            + self.consensus
+            + self.visibility
+            + self.targets
+    }
 }
 
 /// Target counts of one modality.
@@ -195,6 +210,8 @@ pub struct Summary {
     pub targets: BTreeMap<String, TargetCounts>,
     /// Wall time per stage.
     pub seconds: StageSeconds,
+    /// Peak resident memory of the process that computed it (filled in by the caller, Linux).
+    pub peak_rss_bytes: Option<u64>,
 }
 
 /// The result of phase 2.

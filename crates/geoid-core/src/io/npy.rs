@@ -119,7 +119,9 @@ impl Dtype {
         let size = self.size();
         let it = raw.chunks_exact(size);
         match self {
-            Dtype::F2 => it.map(|c| f16_to_f32(u16::from_le_bytes(le(c)))).collect(),
+            Dtype::F2 => it
+                .map(|c| crate::io::safetensors::f16_to_f32(u16::from_le_bytes(le(c))))
+                .collect(),
             Dtype::F4 => it.map(|c| f32::from_le_bytes(le(c))).collect(),
             Dtype::F8 => it.map(|c| f64::from_le_bytes(le(c)) as f32).collect(),
             Dtype::U1 => raw.iter().map(|&b| b as f32).collect(),
@@ -135,24 +137,6 @@ impl Dtype {
             Dtype::U4 => it.map(|c| u32::from_le_bytes(le(c)) as f32).collect(),
             Dtype::I8 => it.map(|c| i64::from_le_bytes(le(c)) as f32).collect(),
             Dtype::U8 => it.map(|c| u64::from_le_bytes(le(c)) as f32).collect(),
-        }
-    }
-}
-
-/// IEEE half to single precision. The safetensors reader has its own copy; keeping one here
-/// leaves the two formats independent of each other.
-fn f16_to_f32(h: u16) -> f32 {
-    let sign = if h & 0x8000 != 0 { -1.0f32 } else { 1.0 };
-    let exp = ((h >> 10) & 0x1f) as i32;
-    let frac = (h & 0x3ff) as u32;
-    match exp {
-        // Zero and subnormals: frac * 2^-24, exact in f32.
-        0 => sign * frac as f32 * (1.0 / 16_777_216.0),
-        0x1f if frac == 0 => sign * f32::INFINITY,
-        0x1f => f32::NAN,
-        _ => {
-            let bits = (((h & 0x8000) as u32) << 16) | (((exp + 112) as u32) << 23) | (frac << 13);
-            f32::from_bits(bits)
         }
     }
 }

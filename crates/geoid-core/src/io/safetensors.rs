@@ -262,8 +262,8 @@ pub fn check_shape(
     ))
 }
 
-/// IEEE half to single precision.
-fn f16_to_f32(h: u16) -> f32 {
+/// IEEE half to single precision (shared with the `.npy` reader).
+pub(crate) fn f16_to_f32(h: u16) -> f32 {
     let sign = ((h >> 15) as u32) << 31;
     let exp = ((h >> 10) & 0x1f) as u32;
     let frac = (h & 0x3ff) as u32;

@@ -1,0 +1,81 @@
+//! Reading the user's inputs in whichever supported form they come, and guarding outputs.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use geoid_core::geometry::{self, Geometry};
+use geoid_core::predictions::{self, Predictions};
+
+/// Reads geometry: `geometry.safetensors`, a VGGT `predictions.npz`, or a COLMAP model folder
+/// (with dense depth maps in `depth_maps`, default `<model>/../stereo/depth_maps`).
+pub fn read_geometry(path: &Path, depth_maps: Option<&Path>) -> Result<Geometry> {
+    if path.is_dir() {
+        let depth = match depth_maps {
+            Some(d) => d.to_path_buf(),
+            None => path
+                .parent()
+                .map(|p| p.join("stereo").join("depth_maps"))
+                .unwrap_or_else(|| PathBuf::from("stereo/depth_maps")),
+        };
+        return Ok(geometry::colmap::read(path, &depth)?);
+    }
+    if !path.exists() {
+        bail!(
+            "{}: no such geometry file or COLMAP model folder",
+            path.display()
+        );
+    }
+    match extension(path).as_str() {
+        "safetensors" => Ok(geometry::file::read(path)?),
+        "npz" => Ok(geometry::npz::read(path)?),
+        _ => bail!(
+            "{}: unknown geometry format; pass a geometry.safetensors, a VGGT predictions.npz or a COLMAP model folder",
+            path.display()
+        ),
+    }
+}
+
+/// Reads predictions (or ground truth) in the folder or the safetensors form.
+pub fn read_predictions(path: &Path) -> Result<Predictions> {
+    Ok(predictions::folder::read_any(path)?)
+}
+
+fn extension(path: &Path) -> String {
+    path.extension()
+        .map(|e| e.to_string_lossy().to_lowercase())
+        .unwrap_or_default()
+}
+
+/// Refuses an output path that is one of the inputs: outputs never overwrite inputs.
+pub fn check_output(out: &Path, inputs: &[&Path]) -> Result<()> {
+    let out_abs = absolute(out);
+    for input in inputs {
+        if absolute(input) == out_abs {
+            bail!(
+                "{}: the output would overwrite an input; choose another --out",
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn absolute(p: &Path) -> PathBuf {
+    std::fs::canonicalize(p)
+        .unwrap_or_else(|_| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()))
+}
+
+/// Peak resident memory of this process in bytes (Linux), for benchmarks.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Writes JSON atomically.
+pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    geoid_core::io::atomic::write_bytes_atomic(path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
+}
