@@ -74,6 +74,31 @@ impl ViewGrid {
         other.from_image(iu, iv)
     }
 
+    /// The affine map from this grid to `other` (both of the same image): `map_to` without its
+    /// divisions, for loops that map millions of points.
+    pub fn affine_to(&self, other: &ViewGrid) -> Affine2 {
+        let ax = other.scale_x / self.scale_x;
+        let ay = other.scale_y / self.scale_y;
+        Affine2 {
+            a: [ax, ay],
+            b: [
+                (0.5 - self.offset_x) * ax - 0.5 + other.offset_x,
+                (0.5 - self.offset_y) * ay - 0.5 + other.offset_y,
+            ],
+        }
+    }
+
+    /// The grid-space box that covers the original image: a grid point lies on the image exactly
+    /// when `lo <= (u, v) < hi` (the image's outer pixel edges mapped onto this grid).
+    pub fn image_box(&self) -> ([f64; 2], [f64; 2]) {
+        let (lu, lv) = self.from_image(-0.5, -0.5);
+        let (hu, hv) = self.from_image(
+            self.image_width as f64 - 0.5,
+            self.image_height as f64 - 0.5,
+        );
+        ([lu, lv], [hu, hv])
+    }
+
     /// Whether an original-image point lies on the image (within the outer pixel edges).
     pub fn image_contains(&self, image_u: f64, image_v: f64) -> bool {
         image_u >= -0.5
@@ -92,6 +117,22 @@ impl ViewGrid {
             && self.offset_y.is_finite()
             && self.image_width > 0
             && self.image_height > 0
+    }
+}
+
+/// `p -> a * p + b` per axis: a map between two grids of one image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Affine2 {
+    /// Scale per axis.
+    pub a: [f64; 2],
+    /// Shift per axis.
+    pub b: [f64; 2],
+}
+
+impl Affine2 {
+    /// Applies the map.
+    pub fn apply(&self, u: f64, v: f64) -> (f64, f64) {
+        (self.a[0] * u + self.b[0], self.a[1] * v + self.b[1])
     }
 }
 
@@ -148,6 +189,28 @@ mod tests {
         assert!(
             (pu - 255.5).abs() < 1e-9 && (pv - 191.5).abs() < 1e-9,
             "{pu} {pv}"
+        );
+    }
+
+    #[test]
+    fn affine_map_and_image_box_agree_with_the_exact_maps() {
+        let geo = vggt_pad();
+        let pred = ViewGrid::whole_image("a", 1000, 750, 512, 384);
+        let aff = geo.affine_to(&pred);
+        for &(u, v) in &[(0.0, 67.0), (517.0, 450.0), (123.4, 300.7)] {
+            let (a, b) = geo.map_to(&pred, u, v);
+            let (c, d) = aff.apply(u, v);
+            assert!((a - c).abs() < 1e-9 && (b - d).abs() < 1e-9);
+        }
+        // The image occupies rows 64.25 .. 452.75 of the padded grid (offset 64.75, 388.5 rows).
+        let (lo, hi) = geo.image_box();
+        assert!(
+            (lo[0] + 0.5).abs() < 1e-9 && (hi[0] - 517.5).abs() < 1e-9,
+            "{lo:?} {hi:?}"
+        );
+        assert!(
+            (lo[1] - 64.25).abs() < 1e-9 && (hi[1] - 452.75).abs() < 1e-9,
+            "{lo:?} {hi:?}"
         );
     }
 

@@ -35,37 +35,70 @@ impl Map {
     /// replicating the border, so points up to half a pixel outside the outer centres still read
     /// the edge value.
     pub fn bilinear(&self, u: f64, v: f64, out: &mut [f32]) {
+        self.read(&Tap::new(self.width, self.height, u, v), out);
+    }
+
+    /// Reads a precomputed [`Tap`] (for maps of the tap's size), so that several maps of one
+    /// grid are read at one point for the cost of one coordinate computation.
+    pub fn read(&self, tap: &Tap, out: &mut [f32]) {
         let c = self.channels;
-        let uc = u.clamp(0.0, (self.width - 1) as f64);
-        let vc = v.clamp(0.0, (self.height - 1) as f64);
-        let x0 = uc.floor() as usize;
-        let y0 = vc.floor() as usize;
-        let x1 = (x0 + 1).min(self.width - 1);
-        let y1 = (y0 + 1).min(self.height - 1);
-        let fx = (uc - x0 as f64) as f32;
-        let fy = (vc - y0 as f64) as f32;
-        let row0 = y0 * self.width;
-        let row1 = y1 * self.width;
         for (k, o) in out.iter_mut().enumerate().take(c) {
-            let a = self.data[(row0 + x0) * c + k];
-            let b = self.data[(row0 + x1) * c + k];
-            let d = self.data[(row1 + x0) * c + k];
-            let e = self.data[(row1 + x1) * c + k];
-            let top = a + (b - a) * fx;
-            let bottom = d + (e - d) * fx;
-            *o = top + (bottom - top) * fy;
+            let a = self.data[tap.i00 * c + k];
+            let b = self.data[tap.i01 * c + k];
+            let d = self.data[tap.i10 * c + k];
+            let e = self.data[tap.i11 * c + k];
+            let top = a + (b - a) * tap.fx;
+            let bottom = d + (e - d) * tap.fx;
+            *o = top + (bottom - top) * tap.fy;
         }
     }
 
     /// The pixel that `(u, v)` rounds to, if it lies on the grid.
     pub fn nearest_index(&self, u: f64, v: f64) -> Option<usize> {
-        let x = u.round();
-        let y = v.round();
-        if x >= 0.0 && y >= 0.0 && (x as usize) < self.width && (y as usize) < self.height {
-            Some(y as usize * self.width + x as usize)
-        } else {
-            None
+        round_to_pixel(self.width, self.height, u, v)
+    }
+}
+
+/// The four pixels and weights of a bilinear read at one point of a `width x height` grid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tap {
+    i00: usize,
+    i01: usize,
+    i10: usize,
+    i11: usize,
+    fx: f32,
+    fy: f32,
+}
+
+impl Tap {
+    /// The tap at `(u, v)`, border replicated.
+    pub fn new(width: usize, height: usize, u: f64, v: f64) -> Self {
+        let uc = u.clamp(0.0, (width - 1) as f64);
+        let vc = v.clamp(0.0, (height - 1) as f64);
+        // Both are >= 0 here, so truncation is floor (and needs no libm call).
+        let x0 = uc as usize;
+        let y0 = vc as usize;
+        let x1 = (x0 + 1).min(width - 1);
+        let y1 = (y0 + 1).min(height - 1);
+        Tap {
+            i00: y0 * width + x0,
+            i01: y0 * width + x1,
+            i10: y1 * width + x0,
+            i11: y1 * width + x1,
+            fx: (uc - x0 as f64) as f32,
+            fy: (vc - y0 as f64) as f32,
         }
+    }
+}
+
+/// The pixel of a `width x height` grid that `(u, v)` rounds to (half away from zero), if any.
+pub fn round_to_pixel(width: usize, height: usize, u: f64, v: f64) -> Option<usize> {
+    // round(u) lies in [0, W) exactly when u lies in (-0.5, W - 0.5) (halves go away from zero);
+    // there u + 0.5 > 0 and truncating it is the rounding.
+    if u > -0.5 && v > -0.5 && u < width as f64 - 0.5 && v < height as f64 - 0.5 {
+        Some((v + 0.5) as usize * width + (u + 0.5) as usize)
+    } else {
+        None
     }
 }
 
@@ -102,5 +135,13 @@ mod tests {
         assert_eq!(m.nearest_index(-0.6, 0.0), None);
         assert_eq!(m.nearest_index(3.4, 2.4), Some(11));
         assert_eq!(m.nearest_index(3.6, 0.0), None);
+        // Halves round away from zero, as f64::round does.
+        assert_eq!(m.nearest_index(2.5, 0.5), Some(4 + 3));
+        assert_eq!(m.nearest_index(-0.5, 0.0), None);
+        assert_eq!(m.nearest_index(3.499, 2.499), Some(11));
+        for &(u, v) in &[(0.3f64, 0.7f64), (1.5, 1.49), (2.51, 0.0), (-0.49, 2.2)] {
+            let want = v.round() as usize * 4 + u.round() as usize;
+            assert_eq!(m.nearest_index(u, v), Some(want), "({u}, {v})");
+        }
     }
 }

@@ -34,20 +34,18 @@ fn permute_predictions(p: &Predictions, order: &[usize]) -> Predictions {
 fn synthetic_scene_gives_plausible_consensus() {
     let scene = small(6);
     let c = consensus::run(
-        &scene.geometry,
+        scene.geometry.clone(),
         &scene.predictions,
         &ConsensusConfig::default(),
     )
     .unwrap();
     let s = &c.summary;
-    eprintln!("{}", serde_json::to_string_pretty(s).unwrap());
     assert_eq!(s.points_in, 6 * 98 * 70);
     assert!(s.points_kept > 0 && s.voxels > 100, "{s:?}");
     assert_eq!(s.heldout_voxels, (0.2 * s.voxels as f64).round() as usize);
     // Unperturbed truth is more consistent than the perturbed predictions.
     let pred = consistency(&c, &scene.predictions, VoxelSet::Heldout).unwrap();
     let truth = consistency(&c, &scene.truth, VoxelSet::Heldout).unwrap();
-    eprintln!("{pred:?}\n{truth:?}");
     for m in ["albedo", "roughness"] {
         assert!(truth.modalities[m].mad < pred.modalities[m].mad, "{m}");
     }
@@ -57,11 +55,11 @@ fn synthetic_scene_gives_plausible_consensus() {
 fn view_permutation_gives_identical_consensus() {
     let scene = small(5);
     let config = ConsensusConfig::default();
-    let a = consensus::run(&scene.geometry, &scene.predictions, &config).unwrap();
+    let a = consensus::run(scene.geometry.clone(), &scene.predictions, &config).unwrap();
     let order = [3, 0, 4, 2, 1];
     let g: Geometry = scene.geometry.select(&order);
     let p = permute_predictions(&scene.predictions, &order);
-    let b = consensus::run(&g, &p, &config).unwrap();
+    let b = consensus::run(g, &p, &config).unwrap();
     assert_eq!(a.voxel_size, b.voxel_size);
     assert_eq!(a.voxel_index, b.voxel_index);
     assert_eq!(a.n_views, b.n_views);
@@ -69,16 +67,32 @@ fn view_permutation_gives_identical_consensus() {
     assert_eq!(a.modalities, b.modalities);
     for m in Modality::ALL {
         let (ta, tb) = (a.targets_of(m).unwrap(), b.targets_of(m).unwrap());
+        let rows = |t: &consensus::Targets, i: usize| {
+            let c = m.channels();
+            let mut r: Vec<_> = (t.offsets[i] as usize..t.offsets[i + 1] as usize)
+                .map(|k| {
+                    let value: Vec<u32> = t.value[k * c..(k + 1) * c]
+                        .iter()
+                        .map(|x| x.to_bits())
+                        .collect();
+                    (
+                        t.pixel[k].map(f32::to_bits),
+                        value,
+                        t.weight[k].to_bits(),
+                        t.voxels[k],
+                    )
+                })
+                .collect();
+            r.sort();
+            r
+        };
         for (new, &old) in order.iter().enumerate() {
-            let mut ra: Vec<_> = (ta.offsets[old]..ta.offsets[old + 1])
-                .map(|k| (ta.voxel[k as usize], ta.weight[k as usize].to_bits()))
-                .collect();
-            let mut rb: Vec<_> = (tb.offsets[new]..tb.offsets[new + 1])
-                .map(|k| (tb.voxel[k as usize], tb.weight[k as usize].to_bits()))
-                .collect();
-            ra.sort();
-            rb.sort();
-            assert_eq!(ra, rb, "targets of view {old} -> {new}");
+            assert!(ta.count(old) > 0);
+            assert_eq!(
+                rows(ta, old),
+                rows(tb, new),
+                "targets of view {old} -> {new}"
+            );
         }
     }
 }
@@ -87,7 +101,7 @@ fn view_permutation_gives_identical_consensus() {
 fn consensus_file_round_trips_with_summary() {
     let scene = small(4);
     let c = consensus::run(
-        &scene.geometry,
+        scene.geometry.clone(),
         &scene.predictions,
         &ConsensusConfig::default(),
     )
@@ -109,7 +123,7 @@ fn one_view_is_a_clear_error() {
     let scene = small(2);
     let g = scene.geometry.select(&[0]);
     let p = permute_predictions(&scene.predictions, &[0]);
-    let err = consensus::run(&g, &p, &ConsensusConfig::default())
+    let err = consensus::run(g, &p, &ConsensusConfig::default())
         .unwrap_err()
         .to_string();
     assert!(err.contains("at least 2 views"), "{err}");
@@ -124,7 +138,7 @@ fn no_overlap_gives_an_empty_valid_file() {
         *v += 1000.0;
     }
     let c = consensus::run(
-        &scene.geometry,
+        scene.geometry.clone(),
         &scene.predictions,
         &ConsensusConfig::default(),
     )
@@ -151,13 +165,13 @@ fn non_finite_points_are_dropped_and_counted() {
     scene.geometry.world_points[4] = f32::INFINITY;
     scene.geometry.world_points_conf[7] = f32::NAN;
     let base = consensus::run(
-        &small(3).geometry,
+        small(3).geometry,
         &scene.predictions,
         &ConsensusConfig::default(),
     )
     .unwrap();
     let c = consensus::run(
-        &scene.geometry,
+        scene.geometry.clone(),
         &scene.predictions,
         &ConsensusConfig::default(),
     )
@@ -178,10 +192,114 @@ fn fixed_voxel_size_and_absolute_filter_are_honoured() {
         tau_c: 0.35,
         ..Default::default()
     };
-    let c = consensus::run(&scene.geometry, &scene.predictions, &config).unwrap();
+    let c = consensus::run(scene.geometry.clone(), &scene.predictions, &config).unwrap();
     assert_eq!(c.voxel_size, 0.1);
     assert_eq!(c.summary.median_nn_distance, None);
     // Every synthetic confidence is > 1 > 0.35: the literal reading keeps every finite point.
     let finite = c.summary.points_in - c.summary.points_nonfinite - c.summary.points_outside_image;
     assert_eq!(c.summary.points_kept, finite);
+}
+
+#[test]
+fn pixel_targets_merge_the_voxel_targets() {
+    use consensus::targets::TargetForm;
+    let scene = small(4);
+    let run = |form| {
+        let config = ConsensusConfig {
+            targets: form,
+            ..Default::default()
+        };
+        consensus::run(scene.geometry.clone(), &scene.predictions, &config).unwrap()
+    };
+    let (px, vx) = (run(TargetForm::Pixel), run(TargetForm::Voxel));
+    for m in Modality::ALL {
+        let (tp, tv) = (px.targets_of(m).unwrap(), vx.targets_of(m).unwrap());
+        let c = m.channels();
+        let (pw, _) = scene.predictions.size_of(0).unwrap();
+        for i in 0..4 {
+            let rp = tp.offsets[i] as usize..tp.offsets[i + 1] as usize;
+            let rv = tv.offsets[i] as usize..tv.offsets[i + 1] as usize;
+            // Every voxel target lands in exactly one merged target.
+            let merged: u32 = tp.voxels[rp.clone()].iter().sum();
+            assert_eq!(merged as usize, rv.len(), "{} view {i}", m.name());
+            assert!(tp.count(i) < tv.count(i));
+            // Recompute each merged target from the voxel targets of its pixel.
+            let mut sums = std::collections::HashMap::<usize, (f64, Vec<f64>)>::new();
+            for k in rv {
+                let [u, v] = tv.pixel[k];
+                let key = (v + 0.5) as usize * pw + (u + 0.5) as usize;
+                let e = sums.entry(key).or_insert((0.0, vec![0.0; c]));
+                e.0 += tv.weight[k] as f64;
+                for ch in 0..c {
+                    e.1[ch] += tv.weight[k] as f64 * tv.value[k * c + ch] as f64;
+                }
+            }
+            for k in rp {
+                let [u, v] = tp.pixel[k];
+                let (w, ws) = &sums[&(v as usize * pw + u as usize)];
+                assert!(
+                    (tp.weight[k] as f64 - w).abs() <= 1e-4 * w,
+                    "weight {} vs {w}",
+                    tp.weight[k]
+                );
+                for (ch, s) in ws.iter().enumerate() {
+                    assert!((tp.value[k * c + ch] as f64 - s / w).abs() < 1e-5);
+                }
+            }
+        }
+    }
+    assert_eq!(
+        px.summary.targets["albedo"].voxel_targets,
+        vx.summary.targets["albedo"].total
+    );
+}
+
+#[test]
+fn eval_scores_predictions_at_any_resolution() {
+    let make = |pw, ph| {
+        generate(&SyntheticConfig {
+            views: 4,
+            image_width: 192,
+            image_height: 144,
+            width: 98,
+            height: 70,
+            pred_width: pw,
+            pred_height: ph,
+            ..Default::default()
+        })
+    };
+    let (low, high) = (make(80, 60), make(192, 144));
+    let c = consensus::run(
+        low.geometry.clone(),
+        &low.predictions,
+        &ConsensusConfig::default(),
+    )
+    .unwrap();
+    let a = consistency(&c, &low.truth, VoxelSet::Heldout).unwrap();
+    let b = consistency(
+        &c,
+        &high
+            .truth
+            .clone()
+            .matched_to(&c.views, std::path::Path::new("high"))
+            .unwrap(),
+        VoxelSet::Heldout,
+    )
+    .unwrap();
+    assert_eq!(a.voxels_scored, b.voxels_scored);
+    for m in ["albedo", "roughness", "metallic"] {
+        let (x, y) = (a.modalities[m].mad, b.modalities[m].mad);
+        // The truth at 2.4x the resolution scores the same correspondences nearly the same.
+        assert!((x - y).abs() < 0.01, "{m}: {x} at 80x60 vs {y} at 192x144");
+    }
+    // Wrong view count is a clear error.
+    let two = Predictions {
+        views: low.truth.views[..2].to_vec(),
+        grids_assumed: false,
+        maps: low.truth.maps.clone().map(|m| m.map(|l| l[..2].to_vec())),
+    };
+    let err = consistency(&c, &two, VoxelSet::Heldout)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("2 views"), "{err}");
 }

@@ -132,8 +132,7 @@ fn consensus(a: ConsensusBench) -> Result<()> {
                 voxel_size: col(|s| s.voxel_size),
                 voxels: col(|s| s.voxels),
                 consensus: col(|s| s.consensus),
-                visibility: col(|s| s.visibility),
-                targets: col(|s| s.targets),
+                visibility_targets: col(|s| s.visibility_targets),
                 write: col(|s| s.write),
             },
             median_total_seconds: col(|s| s.total()),
@@ -165,13 +164,13 @@ fn consensus(a: ConsensusBench) -> Result<()> {
 
 fn markdown(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| views | points | kept | voxels | visible pairs | load | filter | voxel size | voxels | consensus | visibility | targets | **total** | write | peak RSS MB |\n\
-         |---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| views | points | kept | voxels | visible pairs | load | filter | voxel size | voxels | consensus | visibility + targets | **total** | write | peak RSS MB |\n\
+         |---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for r in rows {
         let t = &r.median_seconds;
         s += &format!(
-            "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | **{:.3}** | {:.3} | {} |\n",
+            "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | **{:.3}** | {:.3} | {} |\n",
             r.views,
             r.points_in,
             r.points_kept,
@@ -182,8 +181,7 @@ fn markdown(rows: &[Row]) -> String {
             t.voxel_size,
             t.voxels,
             t.consensus,
-            t.visibility,
-            t.targets,
+            t.visibility_targets,
             r.median_total_seconds,
             t.write,
             r.median_peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}")),

@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use geoid_core::consensus::confidence::ConfMode;
+use geoid_core::consensus::targets::TargetForm;
 use geoid_core::consensus::{self, file, ConsensusConfig};
 
 use crate::inputs::{check_output, peak_rss_bytes, read_geometry, read_predictions};
@@ -72,6 +73,12 @@ pub struct Settings {
     /// Query points for the median nearest-neighbour distance (each answered exactly).
     #[arg(long, default_value_t = consensus::NN_SAMPLES)]
     pub nn_samples: usize,
+    /// Target form: `pixel` merges the visible voxels that land in one prediction pixel into
+    /// one target (weighted mean value, summed weight; the same Huber loss up to sub-pixel
+    /// position, and at most one target per pixel however many views); `voxel` keeps one
+    /// target per visible voxel at its sub-pixel projection (the literal reading).
+    #[arg(long, default_value = "pixel", value_name = "FORM")]
+    pub targets: TargetForm,
 }
 
 impl Settings {
@@ -89,6 +96,7 @@ impl Settings {
             outlier_k: self.outlier_k,
             sigma_floor: self.sigma_floor,
             nn_samples: self.nn_samples,
+            targets: self.targets,
         }
     }
 }
@@ -104,14 +112,13 @@ pub fn run(args: Args) -> Result<()> {
         read_predictions(&args.predictions)?.matched_to(&geometry.views, &args.predictions)?;
     let load = t.elapsed().as_secs_f64();
     pb.set_message("voxel consensus");
-    let mut result = consensus::run(&geometry, &predictions, &config).with_context(|| {
+    let mut result = consensus::run(geometry, &predictions, &config).with_context(|| {
         format!(
             "consensus of {} and {}",
             args.geometry.display(),
             args.predictions.display()
         )
     })?;
-    drop(geometry);
     drop(predictions);
     result.summary.seconds.load = load;
     pb.set_message(format!("writing {}", args.out.display()));

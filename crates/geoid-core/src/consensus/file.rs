@@ -1,13 +1,14 @@
-//! `consensus.safetensors`: the voxels, their per-modality consensus, every visible (voxel,
-//! view) pair and the per-view targets (README, "File formats"). Visible pairs are stored in
-//! original-image coordinates so that `geoid eval` can score predictions at any resolution
-//! without the geometry; targets are on the prediction grids of the views in `views`.
+//! `consensus.safetensors`: the voxels, their per-modality consensus, the per-view targets, and
+//! the cameras and depth maps that eq. 2 needs (README, "File formats"). With those, visibility
+//! can be evaluated again anywhere - `geoid eval` scores predictions of any resolution on the
+//! held-out voxels without the geometry file - while the file stays linear in the number of views
+//! (storing every visible voxel-view pair would grow with views squared).
 
 use std::path::Path;
 
-use crate::consensus::{
-    Consensus, ConsensusConfig, ModalityConsensus, Summary, Targets, Visibility,
-};
+use crate::camera::Camera;
+use crate::consensus::visibility::VisibilityMaps;
+use crate::consensus::{Consensus, ConsensusConfig, ModalityConsensus, Summary, Targets};
 use crate::error::{Error, Result};
 use crate::io::safetensors::{SafetensorsFile, SafetensorsWriter, TensorData};
 use crate::io::views::{parse_views, views_json, VIEWS_KEY};
@@ -15,6 +16,8 @@ use crate::predictions::Modality;
 
 /// Value of the `format` metadata entry.
 pub const FORMAT: &str = "geoid-consensus-1";
+/// Metadata key of the depth grids.
+const GEOMETRY_VIEWS_KEY: &str = "geometry_views";
 
 fn to_i32(v: &[u32]) -> Vec<i32> {
     v.iter().map(|&x| x as i32).collect()
@@ -28,32 +31,15 @@ fn flat2(v: &[[f32; 2]]) -> Vec<f32> {
 /// is [`write_summary`]'s, so a caller can add what it measured after this write).
 pub fn write(path: &Path, c: &Consensus) -> Result<()> {
     let n = c.len();
+    let s = c.views.len();
     let index: Vec<i32> = c.voxel_index.iter().flatten().copied().collect();
     let centre: Vec<f32> = (0..n).flat_map(|v| c.centre(v).map(|x| x as f32)).collect();
     let n_views = to_i32(&c.n_views);
     let n_points = to_i32(&c.n_points);
     let heldout: Vec<u8> = c.heldout.iter().map(|&h| h as u8).collect();
-    let vis_voxel = to_i32(&c.visibility.voxel);
-    let vis_view = to_i32(&c.visibility.view);
-    let vis_uv = flat2(&c.visibility.image_uv);
-    struct TargetArrays {
-        offsets: Vec<i32>,
-        voxel: Vec<i32>,
-        view: Vec<i32>,
-        pixel: Vec<f32>,
-    }
-    let target_arrays: Vec<TargetArrays> = c
-        .targets
-        .iter()
-        .map(|t| TargetArrays {
-            offsets: to_i32(&t.offsets),
-            voxel: to_i32(&t.voxel),
-            view: (0..t.offsets.len() - 1)
-                .flat_map(|i| std::iter::repeat_n(i as i32, t.count(i)))
-                .collect(),
-            pixel: flat2(&t.pixel),
-        })
-        .collect();
+    let vis = &c.visibility;
+    let extrinsic: Vec<f32> = vis.cameras.iter().flat_map(|k| k.extrinsic_f32()).collect();
+    let intrinsic: Vec<f32> = vis.cameras.iter().flat_map(|k| k.intrinsic_f32()).collect();
     let names: Vec<(String, String)> = c
         .modalities
         .iter()
@@ -64,13 +50,21 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
             )
         })
         .collect();
-    let target_names: Vec<[String; 6]> = c
+    struct TargetArrays {
+        names: [String; 6],
+        offsets: Vec<i32>,
+        pixel: Vec<f32>,
+        voxels: Vec<i32>,
+    }
+    let arrays: Vec<TargetArrays> = c
         .targets
         .iter()
-        .map(|t| {
-            let m = t.modality.name();
-            ["offsets", "voxel", "view", "pixel", "value", "weight"]
-                .map(|f| format!("{m}_target_{f}"))
+        .map(|t| TargetArrays {
+            names: ["offsets", "view", "pixel", "value", "weight", "voxels"]
+                .map(|f| format!("{}_target_{f}", t.modality.name())),
+            offsets: to_i32(&t.offsets),
+            pixel: flat2(&t.pixel),
+            voxels: to_i32(&t.voxels),
         })
         .collect();
 
@@ -85,29 +79,35 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
         out.add(vn, &[n, ch], TensorData::F32(&mc.value));
         out.add(sn, &[n, ch], TensorData::F32(&mc.sigma));
     }
-    let m = vis_voxel.len();
-    out.add("visible_voxel", &[m], TensorData::I32(&vis_voxel));
-    out.add("visible_view", &[m], TensorData::I32(&vis_view));
-    out.add("visible_uv", &[m, 2], TensorData::F32(&vis_uv));
-    for ((t, a), tn) in c.targets.iter().zip(&target_arrays).zip(&target_names) {
-        let k = t.voxel.len();
+    for (t, a) in c.targets.iter().zip(&arrays) {
+        let k = t.weight.len();
         let ch = t.modality.channels();
-        out.add(&tn[0], &[a.offsets.len()], TensorData::I32(&a.offsets));
-        out.add(&tn[1], &[k], TensorData::I32(&a.voxel));
-        out.add(&tn[2], &[k], TensorData::I32(&a.view));
-        out.add(&tn[3], &[k, 2], TensorData::F32(&a.pixel));
-        out.add(&tn[4], &[k, ch], TensorData::F32(&t.value));
-        out.add(&tn[5], &[k], TensorData::F32(&t.weight));
+        out.add(&a.names[0], &[s + 1], TensorData::I32(&a.offsets));
+        out.add(&a.names[1], &[k], TensorData::RunIndex(&t.offsets));
+        out.add(&a.names[2], &[k, 2], TensorData::F32(&a.pixel));
+        out.add(&a.names[3], &[k, ch], TensorData::F32(&t.value));
+        out.add(&a.names[4], &[k], TensorData::F32(&t.weight));
+        out.add(&a.names[5], &[k], TensorData::I32(&a.voxels));
     }
+    out.add(
+        "depth",
+        &[s, vis.height, vis.width],
+        TensorData::F32(&vis.depth),
+    );
+    out.add("extrinsic", &[s, 3, 4], TensorData::F32(&extrinsic));
+    out.add("intrinsic", &[s, 3, 3], TensorData::F32(&intrinsic));
     out.metadata("format", FORMAT.into());
     out.metadata(VIEWS_KEY, views_json(&c.views));
+    out.metadata(GEOMETRY_VIEWS_KEY, views_json(&vis.grids));
     out.metadata("voxel_size", format!("{:?}", c.voxel_size));
     out.metadata(
         "config",
         serde_json::to_string(&c.config).expect("config serialises"),
     );
-    let summary = serde_json::to_string_pretty(&c.summary).expect("summary serialises");
-    out.metadata("summary", summary);
+    out.metadata(
+        "summary",
+        serde_json::to_string(&c.summary).expect("summary serialises"),
+    );
     out.write(path)
 }
 
@@ -135,6 +135,14 @@ fn pairs(v: Vec<f32>) -> Vec<[f32; 2]> {
     v.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
 }
 
+fn views_of(f: &SafetensorsFile, key: &str, path: &Path) -> Result<Vec<crate::grid::ViewGrid>> {
+    let Some(meta) = f.metadata(key) else {
+        return Err(Error::format(path, format!("has no `{key}` metadata")));
+    };
+    let count = serde_json::from_str::<Vec<serde_json::Value>>(meta).map_or(0, |v| v.len());
+    Ok(parse_views(path, Some(meta), count, 0, 0)?.views)
+}
+
 /// Reads a consensus file.
 pub fn read(path: &Path) -> Result<Consensus> {
     let mut f = SafetensorsFile::open(path)?;
@@ -144,6 +152,9 @@ pub fn read(path: &Path) -> Result<Consensus> {
             format!("is not a consensus file (metadata `format` is not `{FORMAT}`); make one with `geoid consensus`"),
         ));
     }
+    let views = views_of(&f, VIEWS_KEY, path)?;
+    let grids = views_of(&f, GEOMETRY_VIEWS_KEY, path)?;
+    let s = views.len();
     let (shape, index) = f.read_i64("voxel_index")?;
     let n = shape.first().copied().unwrap_or(0);
     let voxel_index: Vec<[i32; 3]> = index
@@ -158,16 +169,29 @@ pub fn read(path: &Path) -> Result<Consensus> {
         .into_iter()
         .map(|h| h != 0)
         .collect();
-    let visibility = Visibility {
-        voxel: u32s(path, "visible_voxel", f.read_i64("visible_voxel")?.1)?,
-        view: u32s(path, "visible_view", f.read_i64("visible_view")?.1)?,
-        image_uv: pairs(f.read_f32("visible_uv")?.1),
+    let (dshape, depth) = f.read_f32("depth")?;
+    if dshape.len() != 3 || dshape[0] != s || grids.len() != s {
+        return Err(Error::format(
+            path,
+            format!("tensor `depth` has shape {dshape:?}, expected [{s}, H, W]"),
+        ));
+    }
+    let (_, extrinsic) = f.read_f32_shaped("extrinsic", &[Some(s), Some(3), Some(4)])?;
+    let (_, intrinsic) = f.read_f32_shaped("intrinsic", &[Some(s), Some(3), Some(3)])?;
+    let visibility = VisibilityMaps {
+        grids,
+        width: dshape[2],
+        height: dshape[1],
+        depth,
+        cameras: (0..s)
+            .map(|i| {
+                Camera::from_f32(
+                    &extrinsic[i * 12..(i + 1) * 12],
+                    &intrinsic[i * 9..(i + 1) * 9],
+                )
+            })
+            .collect(),
     };
-    let Some(views_meta) = f.metadata(VIEWS_KEY) else {
-        return Err(Error::format(path, "has no `views` metadata"));
-    };
-    let count = serde_json::from_str::<Vec<serde_json::Value>>(views_meta).map_or(0, |v| v.len());
-    let views = parse_views(path, Some(views_meta), count, 0, 0)?.views;
     let config: ConsensusConfig = f
         .metadata("config")
         .and_then(|s| serde_json::from_str(s).ok())
@@ -203,10 +227,10 @@ pub fn read(path: &Path) -> Result<Consensus> {
         targets.push(Targets {
             modality: m,
             offsets: u32s(path, &tn("offsets"), f.read_i64(&tn("offsets"))?.1)?,
-            voxel: u32s(path, &tn("voxel"), f.read_i64(&tn("voxel"))?.1)?,
             pixel: pairs(f.read_f32(&tn("pixel"))?.1),
             value: f.read_f32(&tn("value"))?.1,
             weight: f.read_f32(&tn("weight"))?.1,
+            voxels: u32s(path, &tn("voxels"), f.read_i64(&tn("voxels"))?.1)?,
         });
     }
     let c = Consensus {
@@ -218,15 +242,15 @@ pub fn read(path: &Path) -> Result<Consensus> {
         n_points,
         heldout,
         modalities,
-        visibility,
         targets,
+        visibility,
         summary,
     };
     check(path, &c)?;
     Ok(c)
 }
 
-/// Cross-checks sizes and indices so that later stages can index without bounds surprises.
+/// Cross-checks sizes so that later stages can index without bounds surprises.
 fn check(path: &Path, c: &Consensus) -> Result<()> {
     let n = c.len();
     let s = c.views.len();
@@ -235,25 +259,19 @@ fn check(path: &Path, c: &Consensus) -> Result<()> {
         return bad("per-voxel tensors differ in length");
     }
     let v = &c.visibility;
-    if v.view.len() != v.voxel.len() || v.image_uv.len() != v.voxel.len() {
-        return bad("visible_* tensors differ in length");
-    }
-    if v.voxel.iter().any(|&x| x as usize >= n) || v.view.iter().any(|&x| x as usize >= s) {
-        return bad("a visible pair points past the voxels or views");
+    if v.depth.len() != s * v.width * v.height || v.cameras.len() != s {
+        return bad("depth maps or cameras do not match the views");
     }
     for t in &c.targets {
-        let k = t.voxel.len();
+        let k = t.weight.len();
         if t.offsets.len() != s + 1
             || t.offsets.last().copied() != Some(k as u32)
             || t.offsets.windows(2).any(|w| w[0] > w[1])
         {
             return bad("target offsets do not match the views");
         }
-        if t.pixel.len() != k || t.weight.len() != k || t.value.len() != k * t.modality.channels() {
+        if t.pixel.len() != k || t.voxels.len() != k || t.value.len() != k * t.modality.channels() {
             return bad("target tensors differ in length");
-        }
-        if t.voxel.iter().any(|&x| x as usize >= n) {
-            return bad("a target points past the voxels");
         }
     }
     Ok(())

@@ -8,6 +8,7 @@
 pub mod confidence;
 pub mod file;
 pub mod robust;
+pub mod sort;
 pub mod spacing;
 pub mod targets;
 pub mod visibility;
@@ -19,15 +20,19 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::geometry::Geometry;
 use crate::grid::ViewGrid;
+use crate::map::Tap;
 use crate::predictions::{Modality, Predictions};
 use crate::rng::{hash_str, mix64};
 use confidence::{ConfMode, TAU_C};
 use robust::{scaled_mad, weighted_median};
-use targets::{is_outlier, observation_weight, target_weight, OUTLIER_K, SIGMA_FLOOR};
-use visibility::{DepthView, EPS_VISIBILITY};
+use targets::{
+    is_outlier, observation_weight, outlier_band, target_weight, TargetForm, OUTLIER_K, SIGMA_FLOOR,
+};
+use visibility::{VisibilityMaps, EPS_VISIBILITY};
 use voxels::{split_heldout, voxelize, Observations, HOLDOUT, N_MIN};
 
 /// Default voxel multiple alpha: delta = alpha * median NN distance (section 3.3).
@@ -60,6 +65,8 @@ pub struct ConsensusConfig {
     pub sigma_floor: f64,
     /// Query points for the median NN distance.
     pub nn_samples: usize,
+    /// Target representation.
+    pub targets: TargetForm,
 }
 
 impl Default for ConsensusConfig {
@@ -76,6 +83,7 @@ impl Default for ConsensusConfig {
             outlier_k: OUTLIER_K,
             sigma_floor: SIGMA_FLOOR,
             nn_samples: NN_SAMPLES,
+            targets: TargetForm::Pixel,
         }
     }
 }
@@ -91,17 +99,6 @@ pub struct ModalityConsensus {
     pub sigma: Vec<f32>,
 }
 
-/// Every (voxel, view) pair where the voxel is visible (eq. 2), grouped by voxel.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Visibility {
-    /// Voxel of the pair.
-    pub voxel: Vec<u32>,
-    /// View of the pair.
-    pub view: Vec<u32>,
-    /// Projected voxel centre in ORIGINAL-image coordinates, so any prediction grid can be read.
-    pub image_uv: Vec<[f32; 2]>,
-}
-
 /// Guidance targets of one modality, grouped by view.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Targets {
@@ -109,14 +106,14 @@ pub struct Targets {
     pub modality: Modality,
     /// Targets of view i: `offsets[i]..offsets[i + 1]`.
     pub offsets: Vec<u32>,
-    /// Voxel of each target.
-    pub voxel: Vec<u32>,
-    /// Pixel on the view's prediction grid.
+    /// (u, v) on the view's prediction grid.
     pub pixel: Vec<[f32; 2]>,
-    /// Consensus value s_v, `[T, channels]`.
+    /// Target value, `[T, channels]`: s_v, or the weighted mean of the merged s_v.
     pub value: Vec<f32>,
-    /// Weight w_v^i.
+    /// Weight w_v^i, or the sum of the merged weights.
     pub weight: Vec<f32>,
+    /// Voxels behind each target (1 in the voxel form).
+    pub voxels: Vec<u32>,
 }
 
 impl Targets {
@@ -139,10 +136,8 @@ pub struct StageSeconds {
     pub voxels: f64,
     /// Weighted medians and MADs.
     pub consensus: f64,
-    /// Eq. 2 for every voxel in every view.
-    pub visibility: f64,
-    /// Outlier rejection and weights.
-    pub targets: f64,
+    /// Eq. 2 for every voxel in every view, outlier rejection and weights.
+    pub visibility_targets: f64,
     /// Writing the consensus file (filled in by the caller).
     pub write: f64,
 }
@@ -155,8 +150,7 @@ impl StageSeconds {
             + self.voxel_size
             + self.voxels
             + self.consensus
-            + self.visibility
-            + self.targets
+            + self.visibility_targets
     }
 }
 
@@ -165,8 +159,10 @@ impl StageSeconds {
 pub struct TargetCounts {
     /// All targets.
     pub total: usize,
-    /// Targets per view, in view order.
+    /// Targets per view.
     pub per_view: BTreeMap<String, usize>,
+    /// Visible (voxel, view) pairs of guidance voxels that became targets (before merging).
+    pub voxel_targets: usize,
     /// Visible pairs of guidance voxels excluded as outliers.
     pub outliers: usize,
 }
@@ -206,6 +202,10 @@ pub struct Summary {
     pub mean_views_per_voxel: f64,
     /// (voxel, view) pairs passing eq. 2.
     pub visible_pairs: usize,
+    /// Of those, pairs of held-out voxels.
+    pub heldout_visible_pairs: usize,
+    /// Target form.
+    pub target_form: Option<TargetForm>,
     /// Targets per modality.
     pub targets: BTreeMap<String, TargetCounts>,
     /// Wall time per stage.
@@ -233,10 +233,10 @@ pub struct Consensus {
     pub heldout: Vec<bool>,
     /// Consensus per modality present in the predictions.
     pub modalities: Vec<ModalityConsensus>,
-    /// Visible pairs of every voxel.
-    pub visibility: Visibility,
     /// Targets per modality.
     pub targets: Vec<Targets>,
+    /// Cameras and depth maps, for eq. 2 at evaluation.
+    pub visibility: VisibilityMaps,
     /// Counts and timings.
     pub summary: Summary,
 }
@@ -254,7 +254,7 @@ impl Consensus {
 
     /// World position of voxel `v`'s centre.
     pub fn centre(&self, v: usize) -> [f64; 3] {
-        self.voxel_index[v].map(|i| (i as f64 + 0.5) * self.voxel_size)
+        centre_of(self.voxel_index[v], self.voxel_size)
     }
 
     /// The consensus of a modality, if computed.
@@ -266,6 +266,11 @@ impl Consensus {
     pub fn targets_of(&self, m: Modality) -> Option<&Targets> {
         self.targets.iter().find(|t| t.modality == m)
     }
+}
+
+/// Centre of the voxel with integer index `index` and side `size`.
+pub fn centre_of(index: [i32; 3], size: f64) -> [f64; 3] {
+    index.map(|i| (i as f64 + 0.5) * size)
 }
 
 fn check_config(c: &ConsensusConfig) -> Result<()> {
@@ -297,9 +302,10 @@ fn check_config(c: &ConsensusConfig) -> Result<()> {
 }
 
 /// Runs phase 2. `predictions` must already be matched to the geometry's views
-/// ([`Predictions::matched_to`]).
+/// ([`Predictions::matched_to`]). The geometry is consumed: its points are dropped once the
+/// observations are drawn from them, which keeps peak memory down at 100+ views.
 pub fn run(
-    geometry: &Geometry,
+    geometry: Geometry,
     predictions: &Predictions,
     config: &ConsensusConfig,
 ) -> Result<Consensus> {
@@ -326,11 +332,27 @@ pub fn run(
     let mut summary = Summary {
         views: s,
         points_in: s * geometry.pixels_per_view(),
+        target_form: Some(config.targets),
         ..Default::default()
     };
 
     let t = Instant::now();
-    let obs = filter_points(geometry, config, &mut summary)?;
+    let obs = filter_points(&geometry, config, &mut summary)?;
+    let geo_views = geometry.views.clone();
+    let geo_width = geometry.width;
+    let visibility = VisibilityMaps {
+        grids: geometry.views,
+        width: geometry.width,
+        height: geometry.height,
+        depth: geometry.depth,
+        // At the f32 precision the consensus file stores, so that eq. 2 evaluated later from the
+        // file decides exactly as it did here.
+        cameras: geometry
+            .cameras
+            .iter()
+            .map(|c| Camera::from_f32(&c.extrinsic_f32(), &c.intrinsic_f32()))
+            .collect(),
+    };
     summary.seconds.filter = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
@@ -338,7 +360,7 @@ pub fn run(
         match config.voxel_size {
             Some(size) => size,
             None => {
-                let queries = nn_queries(geometry, &obs, config);
+                let queries = nn_queries(&geo_views, &obs, config);
                 summary.nn_queries = queries.len();
                 match spacing::median_nn_distance(&obs.pos, &queries) {
                     Some(d) if d > 0.0 => {
@@ -378,60 +400,50 @@ pub fn run(
     }
 
     let t = Instant::now();
-    let modality_consensus: Vec<ModalityConsensus> = modalities
-        .iter()
-        .map(|&m| voxel_consensus(geometry, predictions, &obs, &vox, m))
-        .collect();
+    let modality_consensus =
+        voxel_consensus(&geo_views, geo_width, predictions, &obs, &vox, &modalities);
+    drop(obs);
     summary.seconds.consensus = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    let visibility = visibility_pairs(geometry, &vox, config.eps);
-    summary.visible_pairs = visibility.voxel.len();
-    summary.seconds.visibility = t.elapsed().as_secs_f64();
-
-    let t = Instant::now();
-    let targets: Vec<Targets> = modality_consensus
-        .iter()
-        .map(|mc| {
-            let (tg, outliers) =
-                build_targets(predictions, &vox, &heldout, &visibility, mc, config);
-            let counts = TargetCounts {
-                total: tg.voxel.len(),
-                per_view: predictions
-                    .views
-                    .iter()
-                    .enumerate()
-                    .map(|(i, v)| (v.name.clone(), tg.count(i)))
-                    .collect(),
-                outliers,
-            };
-            summary
-                .targets
-                .insert(mc.modality.name().to_string(), counts);
-            tg
-        })
-        .collect();
-    summary.seconds.targets = t.elapsed().as_secs_f64();
-
-    let n_points = (0..vox.len())
+    let n_points: Vec<u32> = (0..vox.len())
         .map(|v| vox.members_of(v).len() as u32)
         .collect();
+    let voxels::Voxels { index, n_views, .. } = vox;
+    let cells = VoxelCells {
+        index: &index,
+        n_views: &n_views,
+        heldout: &heldout,
+        size: voxel_size,
+    };
+    let targets = build_targets(
+        &visibility,
+        predictions,
+        &cells,
+        &modality_consensus,
+        config,
+        &mut summary,
+    );
+    summary.seconds.visibility_targets = t.elapsed().as_secs_f64();
+
     Ok(Consensus {
         config: config.clone(),
         views: predictions.views.clone(),
         voxel_size,
-        voxel_index: vox.index,
-        n_views: vox.n_views,
+        voxel_index: index,
+        n_views,
         n_points,
         heldout,
         modalities: modality_consensus,
-        visibility,
         targets,
+        visibility,
         summary,
     })
 }
 
 /// Step 1: drop non-finite points and points on padding, then apply the confidence filter.
+/// Two passes over the views (count, then fill in place) so that no per-view copy of the
+/// observations is ever concatenated.
 fn filter_points(
     g: &Geometry,
     config: &ConsensusConfig,
@@ -439,83 +451,106 @@ fn filter_points(
 ) -> Result<Observations> {
     let n = g.pixels_per_view();
     let w = g.width;
-    struct Part {
-        obs: Observations,
-        nonfinite: usize,
-        outside: usize,
-    }
-    let parts: Vec<Part> = (0..g.num_views())
+    let valid = |view: usize, px: usize| -> Option<usize> {
+        let i = view * n + px;
+        let p = &g.world_points[3 * i..3 * i + 3];
+        if !(p.iter().all(|x| x.is_finite()) && g.world_points_conf[i].is_finite()) {
+            return None;
+        }
+        Some(i)
+    };
+    let inside = |view: usize, px: usize| -> bool {
+        let grid = &g.views[view];
+        let (iu, iv) = grid.to_image((px % w) as f64, (px / w) as f64);
+        grid.image_contains(iu, iv)
+    };
+    // Pass 1: the candidate confidences (for the quantile) and the drop counts.
+    let parts: Vec<(Vec<f32>, usize, usize)> = (0..g.num_views())
         .into_par_iter()
         .map(|view| {
-            let grid = &g.views[view];
-            let mut part = Part {
-                obs: Observations::default(),
-                nonfinite: 0,
-                outside: 0,
-            };
+            let mut conf = Vec::with_capacity(n);
+            let (mut nonfinite, mut outside) = (0, 0);
             for px in 0..n {
-                let i = view * n + px;
-                let p = [
-                    g.world_points[3 * i],
-                    g.world_points[3 * i + 1],
-                    g.world_points[3 * i + 2],
-                ];
-                let c = g.world_points_conf[i];
-                if !(p.iter().all(|x| x.is_finite()) && c.is_finite()) {
-                    part.nonfinite += 1;
-                    continue;
+                match valid(view, px) {
+                    None => nonfinite += 1,
+                    Some(_) if !inside(view, px) => outside += 1,
+                    Some(i) => conf.push(g.world_points_conf[i]),
                 }
-                let (iu, iv) = grid.to_image((px % w) as f64, (px / w) as f64);
-                if !grid.image_contains(iu, iv) {
-                    part.outside += 1;
-                    continue;
-                }
-                part.obs.pos.push(p);
-                part.obs.view.push(view as u32);
-                part.obs.pixel.push(px as u32);
-                part.obs.conf.push(c);
             }
-            part
+            (conf, nonfinite, outside)
         })
         .collect();
-    let mut obs = Observations::default();
-    for p in parts {
-        summary.points_nonfinite += p.nonfinite;
-        summary.points_outside_image += p.outside;
-        obs.pos.extend(p.obs.pos);
-        obs.view.extend(p.obs.view);
-        obs.pixel.extend(p.obs.pixel);
-        obs.conf.extend(p.obs.conf);
-    }
+    summary.points_nonfinite = parts.iter().map(|p| p.1).sum();
+    summary.points_outside_image = parts.iter().map(|p| p.2).sum();
     if summary.points_nonfinite > 0 {
         tracing::warn!(
             "{} points with NaN or infinite values were dropped",
             summary.points_nonfinite
         );
     }
-    let thr = confidence::threshold(config.conf_mode, config.tau_c, &obs.conf)?;
+    let thr = {
+        let all: Vec<&[f32]> = parts.iter().map(|p| p.0.as_slice()).collect();
+        confidence::threshold(config.conf_mode, config.tau_c, &all)?
+    };
     summary.confidence_threshold = thr as f64;
-    let mut k = 0;
-    for i in 0..obs.len() {
-        if obs.conf[i] >= thr {
-            obs.pos[k] = obs.pos[i];
-            obs.view[k] = obs.view[i];
-            obs.pixel[k] = obs.pixel[i];
-            obs.conf[k] = obs.conf[i];
-            k += 1;
+    let counts: Vec<usize> = parts
+        .par_iter()
+        .map(|p| p.0.iter().filter(|&&c| c >= thr).count())
+        .collect();
+    drop(parts);
+    let total: usize = counts.iter().sum();
+    summary.points_kept = total;
+    // Pass 2: fill each view's slice of the output in parallel.
+    let mut obs = Observations {
+        pos: vec![[0.0; 3]; total],
+        view: vec![0; total],
+        pixel: vec![0; total],
+        conf: vec![0.0; total],
+    };
+    {
+        let mut slices = Vec::with_capacity(counts.len());
+        let (mut pos, mut view, mut pixel, mut conf) = (
+            obs.pos.as_mut_slice(),
+            obs.view.as_mut_slice(),
+            obs.pixel.as_mut_slice(),
+            obs.conf.as_mut_slice(),
+        );
+        for &c in &counts {
+            let (a, b) = pos.split_at_mut(c);
+            let (e, f) = view.split_at_mut(c);
+            let (h, i) = pixel.split_at_mut(c);
+            let (k, l) = conf.split_at_mut(c);
+            slices.push((a, e, h, k));
+            (pos, view, pixel, conf) = (b, f, i, l);
         }
+        slices
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(v, (pos, view, pixel, conf))| {
+                let mut k = 0;
+                for px in 0..n {
+                    let Some(i) = valid(v, px) else { continue };
+                    let c = g.world_points_conf[i];
+                    if c >= thr && inside(v, px) {
+                        pos[k] = [
+                            g.world_points[3 * i],
+                            g.world_points[3 * i + 1],
+                            g.world_points[3 * i + 2],
+                        ];
+                        view[k] = v as u32;
+                        pixel[k] = px as u32;
+                        conf[k] = c;
+                        k += 1;
+                    }
+                }
+            });
     }
-    obs.pos.truncate(k);
-    obs.view.truncate(k);
-    obs.pixel.truncate(k);
-    obs.conf.truncate(k);
-    summary.points_kept = k;
     Ok(obs)
 }
 
 /// The NN query sample: each point is chosen by a seeded hash of its view's NAME and its pixel,
 /// so the same points are chosen whatever order the views come in.
-fn nn_queries(g: &Geometry, obs: &Observations, config: &ConsensusConfig) -> Vec<usize> {
+fn nn_queries(views: &[ViewGrid], obs: &Observations, config: &ConsensusConfig) -> Vec<usize> {
     let n = obs.len();
     if n <= config.nn_samples {
         return (0..n).collect();
@@ -523,7 +558,7 @@ fn nn_queries(g: &Geometry, obs: &Observations, config: &ConsensusConfig) -> Vec
     let p = config.nn_samples as f64 / n as f64;
     let limit = (p * u64::MAX as f64) as u64;
     let salt = mix64(config.seed ^ 0x6e6e_2d71_7565_7279);
-    let view_hash: Vec<u64> = g.views.iter().map(|v| hash_str(&v.name)).collect();
+    let view_hash: Vec<u64> = views.iter().map(|v| hash_str(&v.name)).collect();
     (0..n)
         .into_par_iter()
         .filter(|&i| {
@@ -532,29 +567,42 @@ fn nn_queries(g: &Geometry, obs: &Observations, config: &ConsensusConfig) -> Vec
         .collect()
 }
 
-/// Per-thread buffers of [`voxel_consensus`]: values, (value, weight) pairs, one channel, MAD.
+/// Per-thread buffers of [`voxel_consensus`]: sampled values, (value, weight) pairs, one channel,
+/// MAD scratch.
 type Scratch = (Vec<f32>, Vec<(f32, f32)>, Vec<f32>, Vec<f32>);
 
-/// A target candidate: (view, voxel or `u32::MAX` when rejected, pixel, weight).
-type Candidate = (u32, u32, [f32; 2], f32);
-
-/// Eq. 1 for one modality: weighted median and scaled MAD per channel over each voxel's
-/// observations, the initial prediction read bilinearly at each observation's pixel.
+/// Eq. 1 for every modality at once: weighted median and scaled MAD per channel over each
+/// voxel's observations, the initial prediction read bilinearly at each observation's pixel
+/// (mapped from the geometry grid to the prediction grid through the original image).
 fn voxel_consensus(
-    g: &Geometry,
+    geo_views: &[ViewGrid],
+    geo_width: usize,
     p: &Predictions,
     obs: &Observations,
     vox: &voxels::Voxels,
-    m: Modality,
-) -> ModalityConsensus {
-    let maps = p.get(m).expect("modality present");
-    let c = m.channels();
-    let w = g.width;
-    let per_voxel: Vec<(Vec<f32>, Vec<f32>)> = (0..vox.len())
-        .into_par_iter()
-        .map_init(
+    modalities: &[Modality],
+) -> Vec<ModalityConsensus> {
+    let maps: Vec<&[crate::map::Map]> = modalities
+        .iter()
+        .map(|&m| p.get(m).expect("modality present"))
+        .collect();
+    let chans: Vec<usize> = modalities.iter().map(|m| m.channels()).collect();
+    let total: usize = chans.iter().sum();
+    let to_pred: Vec<_> = geo_views
+        .iter()
+        .zip(&p.views)
+        .map(|(g, pv)| g.affine_to(pv))
+        .collect();
+    let n = vox.len();
+    let mut value = vec![0f32; n * total];
+    let mut sigma = vec![0f32; n * total];
+    value
+        .par_chunks_mut(total)
+        .zip(sigma.par_chunks_mut(total))
+        .enumerate()
+        .for_each_init(
             || (Vec::new(), Vec::new(), Vec::new(), Vec::new()),
-            |(vals, pairs, col, scratch): &mut Scratch, v| {
+            |(vals, pairs, col, scratch): &mut Scratch, (v, (value, sigma))| {
                 let members = vox.members_of(v);
                 let nv = vox.n_views[v];
                 vals.clear();
@@ -564,17 +612,19 @@ fn voxel_consensus(
                     let view = obs.view[j] as usize;
                     let px = obs.pixel[j] as usize;
                     let (u, vv) =
-                        g.views[view].map_to(&p.views[view], (px % w) as f64, (px / w) as f64);
-                    maps[view].bilinear(u, vv, &mut buf);
-                    vals.extend_from_slice(&buf[..c]);
+                        to_pred[view].apply((px % geo_width) as f64, (px / geo_width) as f64);
+                    let first = &maps[0][view];
+                    let tap = Tap::new(first.width, first.height, u, vv);
+                    for (k, m) in maps.iter().enumerate() {
+                        m[view].read(&tap, &mut buf);
+                        vals.extend_from_slice(&buf[..chans[k]]);
+                    }
                 }
-                let mut value = vec![0f32; c];
-                let mut sigma = vec![0f32; c];
-                for ch in 0..c {
+                for ch in 0..total {
                     pairs.clear();
                     col.clear();
                     for (k, &j) in members.iter().enumerate() {
-                        let y = vals[k * c + ch];
+                        let y = vals[k * total + ch];
                         pairs.push((y, observation_weight(obs.conf[j as usize], nv)));
                         col.push(y);
                     }
@@ -582,131 +632,292 @@ fn voxel_consensus(
                     value[ch] = s;
                     sigma[ch] = scaled_mad(col, s, scratch);
                 }
-                (value, sigma)
             },
-        )
-        .collect();
-    let mut value = Vec::with_capacity(vox.len() * c);
-    let mut sigma = Vec::with_capacity(vox.len() * c);
-    for (v, s) in per_voxel {
-        value.extend(v);
-        sigma.extend(s);
-    }
-    ModalityConsensus {
-        modality: m,
-        value,
-        sigma,
-    }
-}
-
-/// Eq. 2 for every voxel in every view.
-fn visibility_pairs(g: &Geometry, vox: &voxels::Voxels, eps: f64) -> Visibility {
-    let views: Vec<DepthView> = (0..g.num_views())
-        .map(|i| DepthView {
-            camera: &g.cameras[i],
-            depth: g.depth_of(i),
-            width: g.width,
-            height: g.height,
-            grid: &g.views[i],
-        })
-        .collect();
-    let per_voxel: Vec<Vec<(u32, [f32; 2])>> = (0..vox.len())
-        .into_par_iter()
-        .map(|v| {
-            let centre = vox.centre(v);
-            views
-                .iter()
-                .enumerate()
-                .filter_map(|(i, dv)| {
-                    dv.visible(centre, eps).map(|(u, vv)| {
-                        let (iu, iv) = dv.grid.to_image(u, vv);
-                        (i as u32, [iu as f32, iv as f32])
-                    })
-                })
+        );
+    let mut out = Vec::with_capacity(modalities.len());
+    let mut first = 0;
+    for (k, &m) in modalities.iter().enumerate() {
+        let c = chans[k];
+        let pick = |a: &[f32]| -> Vec<f32> {
+            a.chunks_exact(total)
+                .flat_map(|row| row[first..first + c].iter().copied())
                 .collect()
-        })
-        .collect();
-    let mut out = Visibility::default();
-    for (v, pairs) in per_voxel.into_iter().enumerate() {
-        for (view, uv) in pairs {
-            out.voxel.push(v as u32);
-            out.view.push(view);
-            out.image_uv.push(uv);
-        }
+        };
+        out.push(ModalityConsensus {
+            modality: m,
+            value: pick(&value),
+            sigma: pick(&sigma),
+        });
+        first += c;
     }
     out
 }
 
-/// Steps 7-9: for every visible pair of a guidance (not held-out) voxel, read the view's own
-/// initial value at the projected centre, reject outliers, weight the rest; group by view.
+/// The voxel facts that visibility and targets read.
+struct VoxelCells<'a> {
+    index: &'a [[i32; 3]],
+    n_views: &'a [u32],
+    heldout: &'a [bool],
+    size: f64,
+}
+
+/// Steps 6-9: eq. 2 for every voxel in every view; for the visible pairs of guidance (not
+/// held-out) voxels, read the view's own initial value at the projected centre, reject
+/// outliers, weight the rest and emit targets per view (merged per pixel or one per voxel).
+/// Parallel over views: each view touches only its own depth map and prediction maps.
 fn build_targets(
+    vis: &VisibilityMaps,
     p: &Predictions,
-    vox: &voxels::Voxels,
-    heldout: &[bool],
-    vis: &Visibility,
-    mc: &ModalityConsensus,
+    cells: &VoxelCells,
+    mcs: &[ModalityConsensus],
     config: &ConsensusConfig,
-) -> (Targets, usize) {
-    let maps = p.get(mc.modality).expect("modality present");
-    let c = mc.modality.channels();
-    let s = p.views.len();
-    let candidates: Vec<Option<Candidate>> = (0..vis.voxel.len())
+    summary: &mut Summary,
+) -> Vec<Targets> {
+    let layout = Layout::new(mcs);
+    let records = voxel_records(cells, mcs, &layout, config);
+    let per_view: Vec<(usize, usize, Vec<ViewTargets>)> = (0..vis.len())
         .into_par_iter()
-        .map(|k| {
-            let v = vis.voxel[k] as usize;
-            if heldout[v] {
-                return None;
-            }
-            let view = vis.view[k] as usize;
-            let [iu, iv] = vis.image_uv[k];
-            let (u, vv) = p.views[view].from_image(iu as f64, iv as f64);
-            let mut buf = [0f32; 3];
-            maps[view].bilinear(u, vv, &mut buf);
+        .map(|i| view_targets(i, vis, p, cells, mcs, &layout, &records, config))
+        .collect();
+    summary.visible_pairs = per_view.iter().map(|t| t.0).sum();
+    summary.heldout_visible_pairs = per_view.iter().map(|t| t.1).sum();
+    let mut out = Vec::with_capacity(mcs.len());
+    for (k, mc) in mcs.iter().enumerate() {
+        let c = mc.modality.channels();
+        let total: usize = per_view.iter().map(|t| t.2[k].weight.len()).sum();
+        let mut t = Targets {
+            modality: mc.modality,
+            offsets: vec![0],
+            pixel: Vec::with_capacity(total),
+            value: Vec::with_capacity(total * c),
+            weight: Vec::with_capacity(total),
+            voxels: Vec::with_capacity(total),
+        };
+        let mut counts = TargetCounts::default();
+        for (i, (_, _, vt)) in per_view.iter().enumerate() {
+            let vt = &vt[k];
+            t.pixel.extend_from_slice(&vt.pixel);
+            t.value.extend_from_slice(&vt.value);
+            t.weight.extend_from_slice(&vt.weight);
+            t.voxels.extend_from_slice(&vt.voxels);
+            t.offsets.push(t.weight.len() as u32);
+            counts
+                .per_view
+                .insert(p.views[i].name.clone(), vt.weight.len());
+            counts.voxel_targets += vt.voxel_targets;
+            counts.outliers += vt.outliers;
+        }
+        counts.total = t.weight.len();
+        summary
+            .targets
+            .insert(mc.modality.name().to_string(), counts);
+        out.push(t);
+    }
+    out
+}
+
+/// Where each modality's numbers sit in the interleaved per-voxel records, per-view prediction
+/// stacks and per-pixel sums of the target pass. Interleaving keeps one voxel's or one pixel's
+/// numbers in one or two cache lines: the pass is bound by random reads of the maps, not by
+/// arithmetic.
+struct Layout {
+    /// Channels per modality.
+    chans: Vec<usize>,
+    /// First channel of each modality in a prediction stack (all channels, in order).
+    first: Vec<usize>,
+    /// Channels of a stack.
+    total: usize,
+}
+
+impl Layout {
+    fn new(mcs: &[ModalityConsensus]) -> Self {
+        let chans: Vec<usize> = mcs.iter().map(|m| m.modality.channels()).collect();
+        let first = chans
+            .iter()
+            .scan(0, |acc, &c| Some(std::mem::replace(acc, *acc + c)))
+            .collect();
+        let total = chans.iter().sum();
+        Layout {
+            chans,
+            first,
+            total,
+        }
+    }
+
+    /// Floats per voxel record: per modality consensus, outlier band, weight.
+    fn record(&self) -> usize {
+        2 * self.total + self.chans.len()
+    }
+
+    /// Offsets of modality `k` in a voxel record: (consensus, band, weight).
+    fn in_record(&self, k: usize) -> (usize, usize, usize) {
+        (
+            self.first[k],
+            self.total + self.first[k],
+            2 * self.total + k,
+        )
+    }
+
+    /// Floats per pixel of the merge sums: per modality weight, weighted values, voxel count.
+    fn sums(&self) -> usize {
+        self.total + 2 * self.chans.len()
+    }
+
+    /// Offset of modality `k` in a pixel's sums: weight, then values, then count.
+    fn in_sums(&self, k: usize) -> usize {
+        self.first[k] + 2 * k
+    }
+}
+
+/// Per voxel: consensus, outlier band and target weight of every modality. A voxel whose
+/// consensus is not finite gets a negative band, so every view is an outlier there.
+fn voxel_records(
+    cells: &VoxelCells,
+    mcs: &[ModalityConsensus],
+    layout: &Layout,
+    config: &ConsensusConfig,
+) -> Vec<f32> {
+    let r = layout.record();
+    let mut records = vec![0f32; cells.index.len() * r];
+    records.par_chunks_mut(r).enumerate().for_each(|(v, rec)| {
+        for (k, mc) in mcs.iter().enumerate() {
+            let c = layout.chans[k];
+            let (ci, bi, wi) = layout.in_record(k);
             let cons = &mc.value[v * c..(v + 1) * c];
             let sigma = &mc.sigma[v * c..(v + 1) * c];
-            let rejected = is_outlier(&buf[..c], cons, sigma, config.outlier_k, config.sigma_floor)
-                || cons.iter().any(|x| !x.is_finite());
-            Some((
-                view as u32,
-                if rejected { u32::MAX } else { v as u32 },
-                [u as f32, vv as f32],
-                target_weight(vox.n_views[v], sigma, config.sigma_floor),
-            ))
-        })
-        .collect();
-    let mut outliers = 0;
-    let mut counts = vec![0u32; s + 1];
-    for t in candidates.iter().flatten() {
-        if t.1 == u32::MAX {
-            outliers += 1;
-        } else {
-            counts[t.0 as usize + 1] += 1;
+            let finite = cons.iter().all(|x| x.is_finite());
+            for ch in 0..c {
+                rec[ci + ch] = if finite { cons[ch] } else { 0.0 };
+                rec[bi + ch] = if finite {
+                    outlier_band(sigma[ch], config.outlier_k, config.sigma_floor)
+                } else {
+                    -1.0
+                };
+            }
+            rec[wi] = target_weight(cells.n_views[v], sigma, config.sigma_floor);
         }
-    }
-    for i in 0..s {
-        counts[i + 1] += counts[i];
-    }
-    let total = counts[s] as usize;
-    let mut cursor = counts.clone();
-    let mut tg = Targets {
-        modality: mc.modality,
-        offsets: counts,
-        voxel: vec![0; total],
-        pixel: vec![[0.0; 2]; total],
-        value: vec![0.0; total * c],
-        weight: vec![0.0; total],
+    });
+    records
+}
+
+/// One view's targets of one modality while they are being built.
+#[derive(Default)]
+struct ViewTargets {
+    pixel: Vec<[f32; 2]>,
+    value: Vec<f32>,
+    weight: Vec<f32>,
+    voxels: Vec<u32>,
+    voxel_targets: usize,
+    outliers: usize,
+}
+
+/// The targets of view `i`: (visible pairs, held-out visible pairs, per-modality targets).
+#[allow(clippy::too_many_arguments)]
+fn view_targets(
+    i: usize,
+    vis: &VisibilityMaps,
+    p: &Predictions,
+    cells: &VoxelCells,
+    mcs: &[ModalityConsensus],
+    layout: &Layout,
+    records: &[f32],
+    config: &ConsensusConfig,
+) -> (usize, usize, Vec<ViewTargets>) {
+    let dv = vis.view(i);
+    let grid = &p.views[i];
+    let maps: Vec<&crate::map::Map> = mcs
+        .iter()
+        .map(|mc| &p.get(mc.modality).expect("present")[i])
+        .collect();
+    let (pw, ph) = (maps[0].width, maps[0].height);
+    let ct = layout.total;
+    // The view's prediction channels interleaved per pixel, read through one tap.
+    let mut stack = vec![0f32; pw * ph * ct];
+    stack.par_chunks_mut(ct).enumerate().for_each(|(px, dst)| {
+        for (k, m) in maps.iter().enumerate() {
+            let c = layout.chans[k];
+            dst[layout.first[k]..layout.first[k] + c]
+                .copy_from_slice(&m.data[px * c..(px + 1) * c]);
+        }
+    });
+    let stack = crate::map::Map {
+        width: pw,
+        height: ph,
+        channels: ct,
+        data: stack,
     };
-    for &(view, v, px, w) in candidates.iter().flatten() {
-        if v == u32::MAX {
+    let to_pred = vis.grids[i].affine_to(grid);
+    let merge = config.targets == TargetForm::Pixel;
+    let sw = layout.sums();
+    let mut sums = if merge {
+        vec![0f32; pw * ph * sw]
+    } else {
+        Vec::new()
+    };
+    let mut out: Vec<ViewTargets> = mcs.iter().map(|_| ViewTargets::default()).collect();
+    let (mut visible, mut heldout_visible) = (0, 0);
+    let r = layout.record();
+    let mut buf = [0f32; 5];
+    for v in 0..cells.index.len() {
+        let Some((u, vv)) = dv.visible(centre_of(cells.index[v], cells.size), config.eps) else {
+            continue;
+        };
+        visible += 1;
+        if cells.heldout[v] {
+            heldout_visible += 1;
             continue;
         }
-        let at = cursor[view as usize] as usize;
-        cursor[view as usize] += 1;
-        tg.voxel[at] = v;
-        tg.pixel[at] = px;
-        tg.value[at * c..(at + 1) * c]
-            .copy_from_slice(&mc.value[v as usize * c..(v as usize + 1) * c]);
-        tg.weight[at] = w;
+        let (pu, pv) = to_pred.apply(u, vv);
+        stack.read(&Tap::new(pw, ph, pu, pv), &mut buf);
+        // The merge pixel; a projection within half a pixel outside the grid joins the edge.
+        let px = {
+            let x = (pu + 0.5).clamp(0.0, (pw - 1) as f64) as usize;
+            let y = (pv + 0.5).clamp(0.0, (ph - 1) as f64) as usize;
+            y * pw + x
+        };
+        let rec = &records[v * r..(v + 1) * r];
+        for (k, ot) in out.iter_mut().enumerate() {
+            let c = layout.chans[k];
+            let (ci, bi, wi) = layout.in_record(k);
+            let cons = &rec[ci..ci + c];
+            let f = layout.first[k];
+            if is_outlier(&buf[f..f + c], cons, &rec[bi..bi + c]) {
+                ot.outliers += 1;
+                continue;
+            }
+            ot.voxel_targets += 1;
+            let w = rec[wi];
+            if merge {
+                let s = &mut sums[px * sw + layout.in_sums(k)..][..c + 2];
+                s[0] += w;
+                for ch in 0..c {
+                    s[1 + ch] += w * cons[ch];
+                }
+                s[c + 1] += 1.0;
+            } else {
+                ot.pixel.push([pu as f32, pv as f32]);
+                ot.value.extend_from_slice(cons);
+                ot.weight.push(w);
+                ot.voxels.push(1);
+            }
+        }
     }
-    (tg, outliers)
+    if merge {
+        for (k, ot) in out.iter_mut().enumerate() {
+            let c = layout.chans[k];
+            let o = layout.in_sums(k);
+            for px in 0..pw * ph {
+                let s = &sums[px * sw + o..][..c + 2];
+                let w = s[0];
+                if s[c + 1] == 0.0 || w.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                    continue;
+                }
+                ot.pixel.push([(px % pw) as f32, (px / pw) as f32]);
+                ot.value.extend(s[1..=c].iter().map(|x| x / w));
+                ot.weight.push(w);
+                ot.voxels.push(s[c + 1] as u32);
+            }
+        }
+    }
+    (visible, heldout_visible, out)
 }

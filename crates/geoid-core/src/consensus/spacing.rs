@@ -44,12 +44,12 @@ impl<'a> CellGrid<'a> {
             starts: Vec::new(),
             order: Vec::new(),
         };
-        let mut pairs: Vec<(u64, u32)> = points
+        let pairs: Vec<(u64, u32)> = points
             .par_iter()
             .enumerate()
             .map(|(i, p)| (pack(grid.cell_of(p)), i as u32))
             .collect();
-        pairs.par_sort_unstable();
+        let pairs = crate::consensus::sort::sort_pairs(pairs);
         let mut keys = Vec::new();
         let mut starts = Vec::new();
         for (i, &(k, _)) in pairs.iter().enumerate() {

@@ -6,6 +6,32 @@ pub const OUTLIER_K: f64 = 3.0;
 /// Default floor on sigma, so a voxel where all views agree gets a finite weight.
 pub const SIGMA_FLOOR: f64 = 0.01;
 
+/// How the targets of a view are represented.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TargetForm {
+    /// One target per prediction pixel: the visible voxels whose projections round to that pixel
+    /// merged into one target at the pixel centre, with the weighted mean value and the summed
+    /// weight. Since every value lies in [0, 1], |residual| <= 1 = delta_H and the Huber loss is
+    /// exactly quadratic, so the merged target gives the same loss as its voxels up to where
+    /// inside the pixel they land. Keeps the target count at most the pixel count: with many
+    /// views voxels shrink below a pixel and the literal form grows with views squared.
+    Pixel,
+    /// The literal reading: one target per visible voxel at its sub-pixel projection.
+    Voxel,
+}
+
+impl std::str::FromStr for TargetForm {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "pixel" => Ok(TargetForm::Pixel),
+            "voxel" => Ok(TargetForm::Voxel),
+            _ => Err(format!("unknown target form `{s}` (pixel, voxel)")),
+        }
+    }
+}
+
 /// The view-count term ln(1 + |V(v)|) shared by the observation and target weights.
 pub fn view_term(n_views: u32) -> f64 {
     (1.0 + n_views as f64).ln()
@@ -16,14 +42,20 @@ pub fn observation_weight(conf: f32, n_views: u32) -> f32 {
     (conf as f64 * view_term(n_views)) as f32
 }
 
-/// Whether a view's own value deviates from the consensus by more than `k max(sigma, floor)` in
-/// any channel.
-pub fn is_outlier(value: &[f32], consensus: &[f32], sigma: &[f32], k: f64, floor: f64) -> bool {
+/// Half-width of the band a view's value must stay in around the consensus to get a target:
+/// `k max(sigma, floor)`.
+pub fn outlier_band(sigma: f32, k: f64, floor: f64) -> f32 {
+    (k * (sigma as f64).max(floor)) as f32
+}
+
+/// Whether a view's own value leaves the band (per channel, from [`outlier_band`]) around the
+/// consensus in any channel.
+pub fn is_outlier(value: &[f32], consensus: &[f32], band: &[f32]) -> bool {
     value
         .iter()
         .zip(consensus)
-        .zip(sigma)
-        .any(|((&y, &s), &sd)| (y as f64 - s as f64).abs() > k * (sd as f64).max(floor))
+        .zip(band)
+        .any(|((&y, &s), &b)| (y - s).abs() > b)
 }
 
 /// Target weight `ln(1 + |V(v)|) / max(mean sigma, floor)`.
@@ -49,22 +81,13 @@ mod tests {
     #[test]
     fn outlier_rule_by_hand() {
         // sigma 0.1, k 3 -> band 0.3 around 0.5.
-        assert!(!is_outlier(&[0.79], &[0.5], &[0.1], 3.0, 0.01));
-        assert!(is_outlier(&[0.81], &[0.5], &[0.1], 3.0, 0.01));
+        let band = [outlier_band(0.1, 3.0, 0.01)];
+        assert!((band[0] - 0.3).abs() < 1e-7);
+        assert!(!is_outlier(&[0.79], &[0.5], &band));
+        assert!(is_outlier(&[0.81], &[0.5], &band));
         // Any channel decides: the third is off by 0.04 > 3 * max(0.0, 0.01) = 0.03.
-        assert!(is_outlier(
-            &[0.5, 0.5, 0.54],
-            &[0.5, 0.5, 0.5],
-            &[0.2, 0.2, 0.0],
-            3.0,
-            0.01
-        ));
-        assert!(!is_outlier(
-            &[0.5, 0.5, 0.52],
-            &[0.5, 0.5, 0.5],
-            &[0.2, 0.2, 0.0],
-            3.0,
-            0.01
-        ));
+        let band = [0.2, 0.2, 0.0].map(|s| outlier_band(s, 3.0, 0.01));
+        assert!(is_outlier(&[0.5, 0.5, 0.54], &[0.5, 0.5, 0.5], &band));
+        assert!(!is_outlier(&[0.5, 0.5, 0.52], &[0.5, 0.5, 0.5], &band));
     }
 }

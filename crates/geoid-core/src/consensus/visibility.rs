@@ -3,50 +3,135 @@
 //! view's depth map within a relative tolerance.
 
 use crate::camera::Camera;
+use crate::geometry::Geometry;
 use crate::grid::ViewGrid;
+use crate::map::round_to_pixel;
 
 /// Default relative depth tolerance epsilon (eq. 2).
 pub const EPS_VISIBILITY: f64 = 0.05;
 
-/// One view's camera, depth map and grid: what eq. 2 needs.
+/// One view's camera, depth map and grid: what eq. 2 needs, with the projection folded into
+/// one 3x4 matrix and the image bounds mapped onto the grid, since the test runs for every voxel
+/// in every view.
 pub struct DepthView<'a> {
-    /// The camera, intrinsics on the depth grid.
-    pub camera: &'a Camera,
+    /// `K [R | t]`, row-major.
+    projection: [[f64; 4]; 3],
     /// `[H, W]` depth.
-    pub depth: &'a [f32],
-    /// Grid columns.
-    pub width: usize,
-    /// Grid rows.
-    pub height: usize,
+    depth: &'a [f32],
+    width: usize,
+    height: usize,
+    /// Grid-space box of the original image.
+    image_lo: [f64; 2],
+    image_hi: [f64; 2],
     /// The depth grid's map to the original image.
     pub grid: &'a ViewGrid,
 }
 
-impl DepthView<'_> {
+impl<'a> DepthView<'a> {
+    /// A view from its camera (intrinsics on the depth grid), `[H, W]` depth map and grid.
+    pub fn new(
+        camera: &Camera,
+        depth: &'a [f32],
+        width: usize,
+        height: usize,
+        grid: &'a ViewGrid,
+    ) -> Self {
+        let (k, e) = (&camera.intrinsic, &camera.extrinsic);
+        let projection = std::array::from_fn(|r| {
+            std::array::from_fn(|c| (0..3).map(|j| k[r][j] * e[j][c]).sum())
+        });
+        let (image_lo, image_hi) = grid.image_box();
+        DepthView {
+            projection,
+            depth,
+            width,
+            height,
+            image_lo,
+            image_hi,
+            grid,
+        }
+    }
+
     /// Eq. 2: the projected grid point `(u, v)` when the point is visible, else `None`.
-    /// In bounds means the projection rounds to a pixel of the grid, with z > 0; the depth is
-    /// read at that nearest pixel.
+    /// In bounds means the projection rounds to a pixel of the grid (and lies on the original
+    /// image, not on padding), with z > 0; the depth is read at that nearest pixel.
     pub fn visible(&self, point: [f64; 3], eps: f64) -> Option<(f64, f64)> {
-        let (u, v, z) = self.camera.project(point);
-        if z.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
-            || !u.is_finite()
-            || !v.is_finite()
+        let row = |r: usize| {
+            let m = &self.projection[r];
+            m[0] * point[0] + m[1] * point[1] + m[2] * point[2] + m[3]
+        };
+        let z = row(2);
+        if z.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+            return None;
+        }
+        let inv = 1.0 / z;
+        let (u, v) = (row(0) * inv, row(1) * inv);
+        if !(u >= self.image_lo[0]
+            && v >= self.image_lo[1]
+            && u < self.image_hi[0]
+            && v < self.image_hi[1])
         {
             return None;
         }
-        let (x, y) = (u.round(), v.round());
-        if x < 0.0 || y < 0.0 || x >= self.width as f64 || y >= self.height as f64 {
-            return None;
-        }
-        let (iu, iv) = self.grid.to_image(u, v);
-        if !self.grid.image_contains(iu, iv) {
-            return None;
-        }
-        let d = self.depth[y as usize * self.width + x as usize] as f64;
+        let px = round_to_pixel(self.width, self.height, u, v)?;
+        let d = self.depth[px] as f64;
         if !(d.is_finite() && d > 0.0) {
             return None;
         }
-        ((z - d).abs() / d < eps).then_some((u, v))
+        // |z - d| / d < eps, without the division.
+        ((z - d).abs() < eps * d).then_some((u, v))
+    }
+}
+
+/// What eq. 2 needs of the geometry, kept with the consensus so that visibility can be
+/// evaluated again later (by `geoid eval`, by the guided sampler) without the geometry file:
+/// cameras, depth maps and their grids.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VisibilityMaps {
+    /// Depth grid of each view.
+    pub grids: Vec<ViewGrid>,
+    /// Depth grid columns.
+    pub width: usize,
+    /// Depth grid rows.
+    pub height: usize,
+    /// `[S, H, W]` depth.
+    pub depth: Vec<f32>,
+    /// Cameras, intrinsics on the depth grid.
+    pub cameras: Vec<Camera>,
+}
+
+impl VisibilityMaps {
+    /// The parts of a geometry that eq. 2 reads.
+    pub fn from_geometry(g: &Geometry) -> Self {
+        VisibilityMaps {
+            grids: g.views.clone(),
+            width: g.width,
+            height: g.height,
+            depth: g.depth.clone(),
+            cameras: g.cameras.clone(),
+        }
+    }
+
+    /// Number of views.
+    pub fn len(&self) -> usize {
+        self.cameras.len()
+    }
+
+    /// Whether there are no views.
+    pub fn is_empty(&self) -> bool {
+        self.cameras.is_empty()
+    }
+
+    /// View `i` for eq. 2.
+    pub fn view(&self, i: usize) -> DepthView<'_> {
+        let n = self.width * self.height;
+        DepthView::new(
+            &self.cameras[i],
+            &self.depth[i * n..(i + 1) * n],
+            self.width,
+            self.height,
+            &self.grids[i],
+        )
     }
 }
 
@@ -69,13 +154,7 @@ mod tests {
         let mut depth = vec![2.0f32; 25];
         depth[2 * 5 + 3] = 4.0;
         let grid = ViewGrid::whole_image("v", 5, 5, 5, 5);
-        let view = DepthView {
-            camera: &cam,
-            depth: &depth,
-            width: 5,
-            height: 5,
-            grid: &grid,
-        };
+        let view = DepthView::new(&cam, &depth, 5, 5, &grid);
         // Centre pixel, depth 2.09: |2.09 - 2| / 2 = 0.045 < 0.05 -> visible at (2, 2).
         assert_eq!(view.visible([0.0, 0.0, 2.09], 0.05), Some((2.0, 2.0)));
         // Depth 2.11: 0.055 -> occluded (or behind the surface).

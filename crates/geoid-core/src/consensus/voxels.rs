@@ -39,7 +39,7 @@ impl Observations {
     }
 }
 
-/// Voxels that passed the `n_min` test, in ascending order of their packed index.
+/// Voxels that passed the `n_min` test, in Morton order of their index.
 #[derive(Clone, Debug, Default)]
 pub struct Voxels {
     /// Side length delta.
@@ -80,33 +80,57 @@ impl Voxels {
     }
 }
 
+/// Spreads the low 21 bits of `x` to every third bit.
+fn spread3(x: u64) -> u64 {
+    let mut x = x & 0x1f_ffff;
+    x = (x | (x << 32)) & 0x1f_0000_0000_ffff;
+    x = (x | (x << 16)) & 0x1f_0000_ff00_00ff;
+    x = (x | (x << 8)) & 0x100f_00f0_0f00_f00f;
+    x = (x | (x << 4)) & 0x10c3_0c30_c30c_30c3;
+    x = (x | (x << 2)) & 0x1249_2492_4924_9249;
+    x
+}
+
+/// Inverse of [`spread3`].
+fn compact3(x: u64) -> u64 {
+    let mut x = x & 0x1249_2492_4924_9249;
+    x = (x | (x >> 2)) & 0x10c3_0c30_c30c_30c3;
+    x = (x | (x >> 4)) & 0x100f_00f0_0f00_f00f;
+    x = (x | (x >> 8)) & 0x1f_0000_ff00_00ff;
+    x = (x | (x >> 16)) & 0x1f_0000_0000_ffff;
+    x = (x | (x >> 32)) & 0x1f_ffff;
+    x
+}
+
+/// The voxel's sort key: its index interleaved bit by bit (Morton order). Voxels that are close
+/// in space are close in this order, so the per-view passes that project every voxel read depth
+/// and prediction maps with good locality.
 fn key_of(p: &[f32; 3], size: f64) -> Option<u64> {
     let mut key = 0u64;
-    for &x in p {
+    for (axis, &x) in p.iter().enumerate() {
         let i = (x as f64 / size).floor();
         if !(i >= -(AXIS_HALF as f64) && i < AXIS_HALF as f64) {
             return None;
         }
-        key = (key << AXIS_BITS) | (i as i64 + AXIS_HALF) as u64;
+        key |= spread3((i as i64 + AXIS_HALF) as u64) << (2 - axis);
     }
     Some(key)
 }
 
 fn unpack(key: u64) -> [i32; 3] {
-    let mask = (1u64 << AXIS_BITS) - 1;
-    [2, 1, 0].map(|k| (((key >> (k * AXIS_BITS)) & mask) as i64 - AXIS_HALF) as i32)
+    [0, 1, 2].map(|axis| (compact3(key >> (2 - axis)) as i64 - AXIS_HALF) as i32)
 }
 
 /// Groups observations into voxels of side `size` and keeps those seen by >= `n_min` views.
 pub fn voxelize(obs: &Observations, size: f64, n_min: usize) -> Voxels {
-    let mut pairs: Vec<(u64, u32)> = obs
+    let pairs: Vec<(u64, u32)> = obs
         .pos
         .par_iter()
         .enumerate()
         .filter_map(|(i, p)| key_of(p, size).map(|k| (k, i as u32)))
         .collect();
     let out_of_range = obs.len() - pairs.len();
-    pairs.par_sort_unstable();
+    let pairs = crate::consensus::sort::sort_pairs(pairs);
     let mut bounds = Vec::new();
     for i in 0..pairs.len() {
         if i == 0 || pairs[i].0 != pairs[i - 1].0 {
@@ -198,6 +222,13 @@ mod tests {
             );
         }
         assert_eq!(key_of(&[1e9, 0.0, 0.0], 0.001), None);
+        for ix in [[0, 0, 0], [-1, 5, -1_048_576], [1_048_575, -7, 3]] {
+            let p = ix.map(|i| i as f32 + 0.5);
+            assert_eq!(unpack(key_of(&p, 1.0).unwrap()), ix);
+        }
+        // Interleaving: x bit above y bit above z bit, from the offset index.
+        let k = |i: [i32; 3]| key_of(&i.map(|x| x as f32 + 0.5), 1.0).unwrap();
+        assert!(k([0, 0, 1]) < k([0, 1, 0]) && k([0, 1, 0]) < k([1, 0, 0]));
     }
 
     #[test]
@@ -212,6 +243,7 @@ mod tests {
             ([-0.3, 0.1, 0.1], 3),
         ]);
         let v = voxelize(&o, 1.0, 2);
+        // Morton order: x is the most significant interleaved bit, so x = -1 comes first.
         assert_eq!(v.index, vec![[-1, 0, 0], [0, 0, 0]]);
         assert_eq!(v.n_views, vec![2, 2]);
         assert_eq!(v.dropped_sparse, 1);

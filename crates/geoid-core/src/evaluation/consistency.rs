@@ -1,9 +1,9 @@
 //! Cross-view consistency (section 4.1, "Metrics"): for each scored voxel and the views where it
 //! is visible (eq. 2, at least two), `C_v = median_i |Y_i(u) - median_i Y_i(u)|` per channel
 //! (plain MAD, no 1.4826; Y read bilinearly at the projected centre), averaged over the
-//! modality's channels, then over voxels. Works on ANY predictions: the visible pairs are stored
-//! in original-image coordinates, so baselines at other resolutions are scored on the same
-//! correspondences.
+//! modality's channels, then over voxels. Works on ANY predictions: visibility is evaluated on
+//! the depth grids kept in the consensus file and mapped through the original image, so
+//! baselines at other resolutions are scored on the same correspondences.
 
 use std::collections::BTreeMap;
 
@@ -69,76 +69,91 @@ pub fn consistency(
     predictions: &Predictions,
     set: VoxelSet,
 ) -> Result<ConsistencyReport> {
-    if predictions.views.len() != consensus.views.len() {
+    let s = consensus.views.len();
+    if predictions.views.len() != s {
         return Err(Error::input(format!(
-            "the predictions hold {} views, the consensus {}",
-            predictions.views.len(),
-            consensus.views.len()
+            "the predictions hold {} views, the consensus {s}",
+            predictions.views.len()
         )));
     }
+    let candidates: Vec<usize> = (0..consensus.len())
+        .filter(|&v| set == VoxelSet::All || consensus.heldout[v])
+        .collect();
+    let present: Vec<Modality> = predictions.modalities();
+    let maps: Vec<&[crate::map::Map]> = present
+        .iter()
+        .map(|&m| predictions.get(m).expect("present"))
+        .collect();
+    let chans: Vec<usize> = present.iter().map(|m| m.channels()).collect();
+    let total: usize = chans.iter().sum();
+    let eps = consensus.config.eps;
     let vis = &consensus.visibility;
-    // Runs of the visibility list (grouped by voxel) for the chosen voxels.
-    let mut runs: Vec<(usize, usize)> = Vec::new();
-    let mut start = 0;
-    for k in 1..=vis.voxel.len() {
-        if k == vis.voxel.len() || vis.voxel[k] != vis.voxel[start] {
-            let v = vis.voxel[start] as usize;
-            if set == VoxelSet::All || consensus.heldout[v] {
-                runs.push((start, k));
-            }
-            start = k;
-        }
-    }
-    let candidates = match set {
-        VoxelSet::All => consensus.len(),
-        VoxelSet::Heldout => consensus.heldout.iter().filter(|&&h| h).count(),
-    };
-    let scored: Vec<(usize, usize)> = runs.into_iter().filter(|(a, b)| b - a >= 2).collect();
+    let views: Vec<_> = (0..s).map(|i| vis.view(i)).collect();
+    // Per candidate voxel: its visible views' count and C_v per modality (None when < 2 views).
+    let per_voxel: Vec<(usize, Option<Vec<f64>>)> = candidates
+        .par_iter()
+        .map_init(
+            || (Vec::new(), Vec::new(), Vec::new()),
+            |(vals, col, scratch): &mut (Vec<f32>, Vec<f32>, Vec<f32>), &v| {
+                vals.clear();
+                let centre = consensus.centre(v);
+                let mut seen = 0;
+                let mut buf = [0f32; 3];
+                for (i, dv) in views.iter().enumerate() {
+                    let Some((u, vv)) = dv.visible(centre, eps) else {
+                        continue;
+                    };
+                    seen += 1;
+                    let (iu, iv) = dv.grid.to_image(u, vv);
+                    let (pu, pv) = predictions.views[i].from_image(iu, iv);
+                    for (k, m) in maps.iter().enumerate() {
+                        m[i].bilinear(pu, pv, &mut buf);
+                        vals.extend_from_slice(&buf[..chans[k]]);
+                    }
+                }
+                if seen < 2 {
+                    return (seen, None);
+                }
+                let mut scores = Vec::with_capacity(present.len());
+                let mut first = 0;
+                for &c in &chans {
+                    let mut sum = 0.0;
+                    for ch in first..first + c {
+                        col.clear();
+                        col.extend(vals.chunks_exact(total).map(|row| row[ch]));
+                        sum += mad(col, scratch).unwrap_or(0.0) as f64;
+                    }
+                    scores.push(sum / c as f64);
+                    first += c;
+                }
+                (seen, Some(scores))
+            },
+        )
+        .collect();
+    let scored: Vec<(usize, &Vec<f64>)> = per_voxel
+        .iter()
+        .filter_map(|(n, s)| s.as_ref().map(|s| (*n, s)))
+        .collect();
     let mut report = ConsistencyReport {
         voxels: set,
         voxels_scored: scored.len(),
-        voxels_skipped: candidates - scored.len(),
+        voxels_skipped: candidates.len() - scored.len(),
         mean_views_per_scored_voxel: if scored.is_empty() {
             0.0
         } else {
-            scored.iter().map(|(a, b)| (b - a) as f64).sum::<f64>() / scored.len() as f64
+            scored.iter().map(|(n, _)| *n as f64).sum::<f64>() / scored.len() as f64
         },
         modalities: BTreeMap::new(),
     };
-    for m in Modality::ALL {
-        let Some(maps) = predictions.get(m) else {
-            continue;
-        };
-        let c = m.channels();
-        let per_voxel: Vec<f64> = scored
-            .par_iter()
-            .map_init(
-                || (Vec::new(), Vec::new()),
-                |(vals, scratch): &mut (Vec<f32>, Vec<f32>), &(a, b)| {
-                    let mut buf = [0f32; 3];
-                    let mut total = 0.0;
-                    for ch in 0..c {
-                        vals.clear();
-                        for k in a..b {
-                            let view = vis.view[k] as usize;
-                            let [iu, iv] = vis.image_uv[k];
-                            let (u, v) = predictions.views[view].from_image(iu as f64, iv as f64);
-                            maps[view].bilinear(u, v, &mut buf);
-                            vals.push(buf[ch]);
-                        }
-                        total += mad(vals, scratch).unwrap_or(0.0) as f64;
-                    }
-                    total / c as f64
-                },
-            )
-            .collect();
-        if per_voxel.is_empty() {
-            continue;
-        }
-        let n = per_voxel.len() as f64;
-        let mean = per_voxel.iter().sum::<f64>() / n;
-        let var = per_voxel.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-        let mut sorted: Vec<f32> = per_voxel.iter().map(|&x| x as f32).collect();
+    if scored.is_empty() {
+        return Ok(report);
+    }
+    for (k, m) in present.iter().enumerate() {
+        let per: Vec<f64> = scored.iter().map(|(_, s)| s[k]).collect();
+        let n = per.len() as f64;
+        let mean = per.iter().sum::<f64>() / n;
+        let var = per.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        let mut sorted: Vec<f32> = per.iter().map(|&x| x as f32).collect();
         let median = crate::consensus::robust::median(&mut sorted).unwrap_or(0.0) as f64;
         report.modalities.insert(
             m.name().to_string(),

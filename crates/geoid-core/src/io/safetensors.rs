@@ -152,23 +152,71 @@ impl SafetensorsFile {
     }
 
     fn raw(&mut self, name: &str) -> Result<(TensorInfo, Vec<u8>)> {
-        let info = self
-            .tensors
-            .get(name)
-            .cloned()
-            .ok_or_else(|| Error::format(&self.path, format!("has no tensor `{name}`")))?;
+        let info = self.info_or_err(name)?;
         let mut buf = vec![0u8; (info.end - info.begin) as usize];
-        self.file
-            .seek(SeekFrom::Start(self.data_start + info.begin))
-            .and_then(|_| self.file.read_exact(&mut buf))
-            .map_err(|e| Error::io(&self.path, e))?;
+        self.read_at(info.begin, &mut buf)?;
         Ok((info, buf))
     }
 
     /// A tensor converted to f32 (from F32, F16, BF16 or F64), with its shape.
     pub fn read_f32(&mut self, name: &str) -> Result<(Vec<usize>, Vec<f32>)> {
+        let info = self.info_or_err(name)?;
+        if info.dtype == "F32" {
+            let mut data = vec![0f32; (info.end - info.begin) as usize / 4];
+            self.read_at(info.begin, bytemuck::cast_slice_mut(&mut data))?;
+            fix_endianness(&mut data);
+            return Ok((info.shape, data));
+        }
         let (info, buf) = self.raw(name)?;
-        let data = match info.dtype.as_str() {
+        Ok((info.shape, self.convert_f32(name, &info.dtype, &buf)?))
+    }
+
+    /// A float tensor split along its first dimension, each slice read straight into its own
+    /// buffer (no second copy of the whole tensor), with the shape.
+    pub fn read_f32_split(&mut self, name: &str) -> Result<(Vec<usize>, Vec<Vec<f32>>)> {
+        let info = self.info_or_err(name)?;
+        let count: usize = info.shape.iter().product();
+        let first = info.shape.first().copied().unwrap_or(0);
+        if first == 0 {
+            return Ok((info.shape, Vec::new()));
+        }
+        let per = count / first;
+        if info.dtype != "F32" {
+            let (shape, data) = self.read_f32(name)?;
+            return Ok((
+                shape,
+                data.chunks_exact(per.max(1)).map(|c| c.to_vec()).collect(),
+            ));
+        }
+        let mut out = Vec::with_capacity(first);
+        for i in 0..first {
+            let mut data = vec![0f32; per];
+            self.read_at(
+                info.begin + (i * per * 4) as u64,
+                bytemuck::cast_slice_mut(&mut data),
+            )?;
+            fix_endianness(&mut data);
+            out.push(data);
+        }
+        Ok((info.shape, out))
+    }
+
+    fn info_or_err(&self, name: &str) -> Result<TensorInfo> {
+        self.tensors
+            .get(name)
+            .cloned()
+            .ok_or_else(|| Error::format(&self.path, format!("has no tensor `{name}`")))
+    }
+
+    fn read_at(&mut self, offset: u64, buf: &mut [u8]) -> Result<()> {
+        self.file
+            .seek(SeekFrom::Start(self.data_start + offset))
+            .and_then(|_| self.file.read_exact(buf))
+            .map_err(|e| Error::io(&self.path, e))
+    }
+
+    fn convert_f32(&self, name: &str, dtype: &str, buf: &[u8]) -> Result<Vec<f32>> {
+        Ok(match dtype {
             "F32" => buf
                 .chunks_exact(4)
                 .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
@@ -191,8 +239,7 @@ impl SafetensorsFile {
                     format!("tensor `{name}` is {other}, expected a float type"),
                 ))
             }
-        };
-        Ok((info.shape, data))
+        })
     }
 
     /// A tensor converted to i64 (from I32, I64, U8, U32 or BOOL), with its shape.
@@ -231,6 +278,16 @@ impl SafetensorsFile {
         let (shape, data) = self.read_f32(name)?;
         check_shape(&self.path, name, &shape, expected)?;
         Ok((shape, data))
+    }
+}
+
+/// Safetensors data is little-endian; on a big-endian machine the bytes read straight into
+/// f32 buffers are swapped into place.
+fn fix_endianness(data: &mut [f32]) {
+    if cfg!(target_endian = "big") {
+        for v in data.iter_mut() {
+            *v = f32::from_bits(v.to_bits().swap_bytes());
+        }
     }
 }
 
@@ -288,6 +345,9 @@ pub enum TensorData<'a> {
     I32(&'a [i32]),
     /// Bytes.
     U8(&'a [u8]),
+    /// I32 run indices: `i` repeated `offsets[i + 1] - offsets[i]` times (a per-row group index
+    /// written without materialising it).
+    RunIndex(&'a [u32]),
 }
 
 impl TensorData<'_> {
@@ -296,6 +356,7 @@ impl TensorData<'_> {
             TensorData::F32(_) => "F32",
             TensorData::I32(_) => "I32",
             TensorData::U8(_) => "U8",
+            TensorData::RunIndex(_) => "I32",
         }
     }
 
@@ -304,12 +365,16 @@ impl TensorData<'_> {
             TensorData::F32(d) => d.len() * 4,
             TensorData::I32(d) => d.len() * 4,
             TensorData::U8(d) => d.len(),
+            TensorData::RunIndex(o) => o.last().map_or(0, |&l| l as usize - o[0] as usize) * 4,
         }
     }
 
     fn write_to<W: Write>(&self, w: &mut W) -> std::io::Result<()> {
         const CHUNK: usize = 16_384;
         match self {
+            TensorData::F32(d) if cfg!(target_endian = "little") => {
+                w.write_all(bytemuck::cast_slice(d))?
+            }
             TensorData::F32(d) => {
                 for c in d.chunks(CHUNK) {
                     let bytes: Vec<u8> = c.iter().flat_map(|v| v.to_le_bytes()).collect();
@@ -323,6 +388,12 @@ impl TensorData<'_> {
                 }
             }
             TensorData::U8(d) => w.write_all(d)?,
+            TensorData::RunIndex(o) => {
+                for (i, run) in o.windows(2).enumerate() {
+                    let bytes = (i as i32).to_le_bytes().repeat((run[1] - run[0]) as usize);
+                    w.write_all(&bytes)?;
+                }
+            }
         }
         Ok(())
     }
@@ -409,10 +480,12 @@ mod tests {
         let a = [1.5f32, -2.0, 3.25, 0.0, 7.0, 8.0];
         let b = [1i32, -5];
         let c = [0u8, 1, 1];
+        let offsets = [0u32, 2, 2, 5];
         let mut w = SafetensorsWriter::new();
         w.add("a", &[2, 3], TensorData::F32(&a));
         w.add("b", &[2], TensorData::I32(&b));
         w.add("c", &[3], TensorData::U8(&c));
+        w.add("runs", &[5], TensorData::RunIndex(&offsets));
         w.metadata("views", "[]".into());
         w.write(&p).unwrap();
         let mut f = SafetensorsFile::open(&p).unwrap();
@@ -420,6 +493,7 @@ mod tests {
         assert_eq!(f.read_f32("a").unwrap(), (vec![2, 3], a.to_vec()));
         assert_eq!(f.read_i64("b").unwrap(), (vec![2], vec![1, -5]));
         assert_eq!(f.read_i64("c").unwrap().1, vec![0, 1, 1]);
+        assert_eq!(f.read_i64("runs").unwrap().1, vec![0, 0, 2, 2, 2]);
         let err = f
             .read_f32_shaped("a", &[Some(3), None])
             .unwrap_err()

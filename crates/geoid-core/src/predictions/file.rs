@@ -18,7 +18,7 @@ pub fn read(path: &Path) -> Result<Predictions> {
         if f.info(m.name()).is_none() {
             continue;
         }
-        let (shape, data) = f.read_f32(m.name())?;
+        let (shape, slices) = f.read_f32_split(m.name())?;
         let c = m.channels();
         let ok = match c {
             3 => shape.len() == 4 && shape[3] == 3,
@@ -42,14 +42,14 @@ pub fn read(path: &Path) -> Result<Predictions> {
             ));
         }
         dims = Some(d);
-        let per = d.1 * d.2 * c;
         maps[m.index()] = Some(
-            data.chunks_exact(per)
-                .map(|chunk| Map {
+            slices
+                .into_iter()
+                .map(|data| Map {
                     width: d.2,
                     height: d.1,
                     channels: c,
-                    data: chunk.to_vec(),
+                    data,
                 })
                 .collect(),
         );
