@@ -68,18 +68,18 @@ fn view_permutation_gives_identical_consensus() {
     for m in Modality::ALL {
         let (ta, tb) = (a.targets_of(m).unwrap(), b.targets_of(m).unwrap());
         let rows = |t: &consensus::Targets, i: usize| {
-            let c = m.channels();
-            let mut r: Vec<_> = (t.offsets[i] as usize..t.offsets[i + 1] as usize)
+            let (l, c) = (&t.views[i], m.channels());
+            let mut r: Vec<_> = (0..l.len())
                 .map(|k| {
-                    let value: Vec<u32> = t.value[k * c..(k + 1) * c]
+                    let value: Vec<u32> = l.value[k * c..(k + 1) * c]
                         .iter()
                         .map(|x| x.to_bits())
                         .collect();
                     (
-                        t.pixel[k].map(f32::to_bits),
+                        l.pixel[k].map(f32::to_bits),
                         value,
-                        t.weight[k].to_bits(),
-                        t.voxels[k],
+                        l.weight[k].to_bits(),
+                        l.voxels[k],
                     )
                 })
                 .collect();
@@ -150,10 +150,7 @@ fn no_overlap_gives_an_empty_valid_file() {
     file::write(&path, &c).unwrap();
     let back = file::read(&path).unwrap();
     assert_eq!(back.len(), 0);
-    assert_eq!(
-        back.targets_of(Modality::Albedo).unwrap().offsets,
-        vec![0, 0, 0]
-    );
+    assert_eq!(back.targets_of(Modality::Albedo).unwrap().total(), 0);
     let score = consistency(&back, &scene.predictions, VoxelSet::Heldout).unwrap();
     assert_eq!((score.voxels_scored, score.voxels_skipped), (0, 0));
 }
@@ -217,33 +214,32 @@ fn pixel_targets_merge_the_voxel_targets() {
         let c = m.channels();
         let (pw, _) = scene.predictions.size_of(0).unwrap();
         for i in 0..4 {
-            let rp = tp.offsets[i] as usize..tp.offsets[i + 1] as usize;
-            let rv = tv.offsets[i] as usize..tv.offsets[i + 1] as usize;
+            let (lp, lv) = (&tp.views[i], &tv.views[i]);
             // Every voxel target lands in exactly one merged target.
-            let merged: u32 = tp.voxels[rp.clone()].iter().sum();
-            assert_eq!(merged as usize, rv.len(), "{} view {i}", m.name());
-            assert!(tp.count(i) < tv.count(i));
+            let merged: u32 = lp.voxels.iter().sum();
+            assert_eq!(merged as usize, lv.len(), "{} view {i}", m.name());
+            assert!(lp.len() < lv.len());
             // Recompute each merged target from the voxel targets of its pixel.
             let mut sums = std::collections::HashMap::<usize, (f64, Vec<f64>)>::new();
-            for k in rv {
-                let [u, v] = tv.pixel[k];
+            for k in 0..lv.len() {
+                let [u, v] = lv.pixel[k];
                 let key = (v + 0.5) as usize * pw + (u + 0.5) as usize;
                 let e = sums.entry(key).or_insert((0.0, vec![0.0; c]));
-                e.0 += tv.weight[k] as f64;
+                e.0 += lv.weight[k] as f64;
                 for ch in 0..c {
-                    e.1[ch] += tv.weight[k] as f64 * tv.value[k * c + ch] as f64;
+                    e.1[ch] += lv.weight[k] as f64 * lv.value[k * c + ch] as f64;
                 }
             }
-            for k in rp {
-                let [u, v] = tp.pixel[k];
+            for k in 0..lp.len() {
+                let [u, v] = lp.pixel[k];
                 let (w, ws) = &sums[&(v as usize * pw + u as usize)];
                 assert!(
-                    (tp.weight[k] as f64 - w).abs() <= 1e-4 * w,
+                    (lp.weight[k] as f64 - w).abs() <= 1e-4 * w,
                     "weight {} vs {w}",
-                    tp.weight[k]
+                    lp.weight[k]
                 );
                 for (ch, s) in ws.iter().enumerate() {
-                    assert!((tp.value[k * c + ch] as f64 - s / w).abs() < 1e-5);
+                    assert!((lp.value[k * c + ch] as f64 - s / w).abs() < 1e-5);
                 }
             }
         }

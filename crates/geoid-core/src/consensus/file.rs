@@ -8,7 +8,9 @@ use std::path::Path;
 
 use crate::camera::Camera;
 use crate::consensus::visibility::VisibilityMaps;
-use crate::consensus::{Consensus, ConsensusConfig, ModalityConsensus, Summary, Targets};
+use crate::consensus::{
+    Consensus, ConsensusConfig, ModalityConsensus, Summary, TargetList, Targets,
+};
 use crate::error::{Error, Result};
 use crate::io::safetensors::{SafetensorsFile, SafetensorsWriter, TensorData};
 use crate::io::views::{parse_views, views_json, VIEWS_KEY};
@@ -21,10 +23,6 @@ const GEOMETRY_VIEWS_KEY: &str = "geometry_views";
 
 fn to_i32(v: &[u32]) -> Vec<i32> {
     v.iter().map(|&x| x as i32).collect()
-}
-
-fn flat2(v: &[[f32; 2]]) -> Vec<f32> {
-    v.iter().flatten().copied().collect()
 }
 
 /// Writes the consensus atomically (its summary goes into the metadata too; the JSON next to it
@@ -50,23 +48,27 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
             )
         })
         .collect();
-    struct TargetArrays {
-        names: [String; 6],
-        offsets: Vec<i32>,
-        pixel: Vec<f32>,
-        voxels: Vec<i32>,
-    }
-    let arrays: Vec<TargetArrays> = c
+    let target_names: Vec<[String; 6]> = c
         .targets
         .iter()
-        .map(|t| TargetArrays {
-            names: ["offsets", "view", "pixel", "value", "weight", "voxels"]
-                .map(|f| format!("{}_target_{f}", t.modality.name())),
-            offsets: to_i32(&t.offsets),
-            pixel: flat2(&t.pixel),
-            voxels: to_i32(&t.voxels),
+        .map(|t| {
+            ["offsets", "view", "pixel", "value", "weight", "voxels"]
+                .map(|f| format!("{}_target_{f}", t.modality.name()))
         })
         .collect();
+    let offsets: Vec<Vec<u32>> = c
+        .targets
+        .iter()
+        .map(|t| {
+            std::iter::once(0)
+                .chain(t.views.iter().scan(0u32, |acc, l| {
+                    *acc += l.len() as u32;
+                    Some(*acc)
+                }))
+                .collect()
+        })
+        .collect();
+    let offsets_i32: Vec<Vec<i32>> = offsets.iter().map(|o| to_i32(o)).collect();
 
     let mut out = SafetensorsWriter::new();
     out.add("voxel_index", &[n, 3], TensorData::I32(&index));
@@ -79,15 +81,24 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
         out.add(vn, &[n, ch], TensorData::F32(&mc.value));
         out.add(sn, &[n, ch], TensorData::F32(&mc.sigma));
     }
-    for (t, a) in c.targets.iter().zip(&arrays) {
-        let k = t.weight.len();
+    for (k, t) in c.targets.iter().enumerate() {
+        let names = &target_names[k];
+        let total = t.total();
         let ch = t.modality.channels();
-        out.add(&a.names[0], &[s + 1], TensorData::I32(&a.offsets));
-        out.add(&a.names[1], &[k], TensorData::RunIndex(&t.offsets));
-        out.add(&a.names[2], &[k, 2], TensorData::F32(&a.pixel));
-        out.add(&a.names[3], &[k, ch], TensorData::F32(&t.value));
-        out.add(&a.names[4], &[k], TensorData::F32(&t.weight));
-        out.add(&a.names[5], &[k], TensorData::I32(&a.voxels));
+        out.add(&names[0], &[s + 1], TensorData::I32(&offsets_i32[k]));
+        out.add(&names[1], &[total], TensorData::RunIndex(&offsets[k]));
+        let pixel = t
+            .views
+            .iter()
+            .map(|l| bytemuck::cast_slice(&l.pixel[..]))
+            .collect();
+        out.add(&names[2], &[total, 2], TensorData::F32Parts(pixel));
+        let value = t.views.iter().map(|l| &l.value[..]).collect();
+        out.add(&names[3], &[total, ch], TensorData::F32Parts(value));
+        let weight = t.views.iter().map(|l| &l.weight[..]).collect();
+        out.add(&names[4], &[total], TensorData::F32Parts(weight));
+        let voxels = t.views.iter().map(|l| &l.voxels[..]).collect();
+        out.add(&names[5], &[total], TensorData::U32Parts(voxels));
     }
     out.add(
         "depth",
@@ -224,14 +235,37 @@ pub fn read(path: &Path) -> Result<Consensus> {
             sigma,
         });
         let tn = |f: &str| format!("{name}_target_{f}");
-        targets.push(Targets {
-            modality: m,
-            offsets: u32s(path, &tn("offsets"), f.read_i64(&tn("offsets"))?.1)?,
-            pixel: pairs(f.read_f32(&tn("pixel"))?.1),
-            value: f.read_f32(&tn("value"))?.1,
-            weight: f.read_f32(&tn("weight"))?.1,
-            voxels: u32s(path, &tn("voxels"), f.read_i64(&tn("voxels"))?.1)?,
-        });
+        let offsets = u32s(path, &tn("offsets"), f.read_i64(&tn("offsets"))?.1)?;
+        let pixel = pairs(f.read_f32(&tn("pixel"))?.1);
+        let value = f.read_f32(&tn("value"))?.1;
+        let weight = f.read_f32(&tn("weight"))?.1;
+        let voxels = u32s(path, &tn("voxels"), f.read_i64(&tn("voxels"))?.1)?;
+        let k = weight.len();
+        if offsets.len() != s + 1
+            || offsets.last().copied() != Some(k as u32)
+            || offsets.windows(2).any(|w| w[0] > w[1])
+            || pixel.len() != k
+            || voxels.len() != k
+            || value.len() != k * ch
+        {
+            return Err(Error::format(
+                path,
+                format!("is inconsistent: the {name} target tensors do not match each other or the views"),
+            ));
+        }
+        let views = offsets
+            .windows(2)
+            .map(|w| {
+                let (a, b) = (w[0] as usize, w[1] as usize);
+                TargetList {
+                    pixel: pixel[a..b].to_vec(),
+                    value: value[a * ch..b * ch].to_vec(),
+                    weight: weight[a..b].to_vec(),
+                    voxels: voxels[a..b].to_vec(),
+                }
+            })
+            .collect();
+        targets.push(Targets { modality: m, views });
     }
     let c = Consensus {
         config,
@@ -261,18 +295,6 @@ fn check(path: &Path, c: &Consensus) -> Result<()> {
     let v = &c.visibility;
     if v.depth.len() != s * v.width * v.height || v.cameras.len() != s {
         return bad("depth maps or cameras do not match the views");
-    }
-    for t in &c.targets {
-        let k = t.weight.len();
-        if t.offsets.len() != s + 1
-            || t.offsets.last().copied() != Some(k as u32)
-            || t.offsets.windows(2).any(|w| w[0] > w[1])
-        {
-            return bad("target offsets do not match the views");
-        }
-        if t.pixel.len() != k || t.voxels.len() != k || t.value.len() != k * t.modality.channels() {
-            return bad("target tensors differ in length");
-        }
     }
     Ok(())
 }

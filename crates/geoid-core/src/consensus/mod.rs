@@ -99,13 +99,9 @@ pub struct ModalityConsensus {
     pub sigma: Vec<f32>,
 }
 
-/// Guidance targets of one modality, grouped by view.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Targets {
-    /// The modality.
-    pub modality: Modality,
-    /// Targets of view i: `offsets[i]..offsets[i + 1]`.
-    pub offsets: Vec<u32>,
+/// Guidance targets of one modality in one view.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TargetList {
     /// (u, v) on the view's prediction grid.
     pub pixel: Vec<[f32; 2]>,
     /// Target value, `[T, channels]`: s_v, or the weighted mean of the merged s_v.
@@ -116,10 +112,38 @@ pub struct Targets {
     pub voxels: Vec<u32>,
 }
 
+impl TargetList {
+    /// Number of targets.
+    pub fn len(&self) -> usize {
+        self.weight.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.weight.is_empty()
+    }
+}
+
+/// Guidance targets of one modality, one list per view (in view order). Kept per view, as the
+/// guided sampler reads them, and never concatenated: at 100+ views they are the largest thing
+/// in memory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Targets {
+    /// The modality.
+    pub modality: Modality,
+    /// One list per view.
+    pub views: Vec<TargetList>,
+}
+
 impl Targets {
     /// Number of targets of view `i`.
     pub fn count(&self, i: usize) -> usize {
-        (self.offsets[i + 1] - self.offsets[i]) as usize
+        self.views[i].len()
+    }
+
+    /// Number of targets over all views.
+    pub fn total(&self) -> usize {
+        self.views.iter().map(|v| v.len()).sum()
     }
 }
 
@@ -338,17 +362,26 @@ pub fn run(
 
     let t = Instant::now();
     let obs = filter_points(&geometry, config, &mut summary)?;
-    let geo_views = geometry.views.clone();
-    let geo_width = geometry.width;
+    // Only what eq. 2 needs stays; the points and confidences go now.
+    let Geometry {
+        views: geo_views,
+        width: geo_width,
+        height: geo_height,
+        depth,
+        cameras,
+        world_points,
+        world_points_conf,
+        depth_conf,
+    } = geometry;
+    drop((world_points, world_points_conf, depth_conf));
     let visibility = VisibilityMaps {
-        grids: geometry.views,
-        width: geometry.width,
-        height: geometry.height,
-        depth: geometry.depth,
+        grids: geo_views.clone(),
+        width: geo_width,
+        height: geo_height,
+        depth,
         // At the f32 precision the consensus file stores, so that eq. 2 evaluated later from the
         // file decides exactly as it did here.
-        cameras: geometry
-            .cameras
+        cameras: cameras
             .iter()
             .map(|c| Camera::from_f32(&c.extrinsic_f32(), &c.intrinsic_f32()))
             .collect(),
@@ -679,39 +712,30 @@ fn build_targets(
         .into_par_iter()
         .map(|i| view_targets(i, vis, p, cells, mcs, &layout, &records, config))
         .collect();
+    drop(records);
     summary.visible_pairs = per_view.iter().map(|t| t.0).sum();
     summary.heldout_visible_pairs = per_view.iter().map(|t| t.1).sum();
-    let mut out = Vec::with_capacity(mcs.len());
-    for (k, mc) in mcs.iter().enumerate() {
-        let c = mc.modality.channels();
-        let total: usize = per_view.iter().map(|t| t.2[k].weight.len()).sum();
-        let mut t = Targets {
+    let mut out: Vec<Targets> = mcs
+        .iter()
+        .map(|mc| Targets {
             modality: mc.modality,
-            offsets: vec![0],
-            pixel: Vec::with_capacity(total),
-            value: Vec::with_capacity(total * c),
-            weight: Vec::with_capacity(total),
-            voxels: Vec::with_capacity(total),
-        };
-        let mut counts = TargetCounts::default();
-        for (i, (_, _, vt)) in per_view.iter().enumerate() {
-            let vt = &vt[k];
-            t.pixel.extend_from_slice(&vt.pixel);
-            t.value.extend_from_slice(&vt.value);
-            t.weight.extend_from_slice(&vt.weight);
-            t.voxels.extend_from_slice(&vt.voxels);
-            t.offsets.push(t.weight.len() as u32);
-            counts
+            views: Vec::with_capacity(vis.len()),
+        })
+        .collect();
+    let mut counts: Vec<TargetCounts> = mcs.iter().map(|_| TargetCounts::default()).collect();
+    for (i, (_, _, parts)) in per_view.into_iter().enumerate() {
+        for (k, vt) in parts.into_iter().enumerate() {
+            counts[k]
                 .per_view
-                .insert(p.views[i].name.clone(), vt.weight.len());
-            counts.voxel_targets += vt.voxel_targets;
-            counts.outliers += vt.outliers;
+                .insert(p.views[i].name.clone(), vt.list.len());
+            counts[k].voxel_targets += vt.voxel_targets;
+            counts[k].outliers += vt.outliers;
+            counts[k].total += vt.list.len();
+            out[k].views.push(vt.list);
         }
-        counts.total = t.weight.len();
-        summary
-            .targets
-            .insert(mc.modality.name().to_string(), counts);
-        out.push(t);
+    }
+    for (mc, c) in mcs.iter().zip(counts) {
+        summary.targets.insert(mc.modality.name().to_string(), c);
     }
     out
 }
@@ -800,13 +824,10 @@ fn voxel_records(
     records
 }
 
-/// One view's targets of one modality while they are being built.
+/// One view's targets of one modality with the counts behind them.
 #[derive(Default)]
 struct ViewTargets {
-    pixel: Vec<[f32; 2]>,
-    value: Vec<f32>,
-    weight: Vec<f32>,
-    voxels: Vec<u32>,
+    list: TargetList,
     voxel_targets: usize,
     outliers: usize,
 }
@@ -895,27 +916,43 @@ fn view_targets(
                 }
                 s[c + 1] += 1.0;
             } else {
-                ot.pixel.push([pu as f32, pv as f32]);
-                ot.value.extend_from_slice(cons);
-                ot.weight.push(w);
-                ot.voxels.push(1);
+                ot.list.pixel.push([pu as f32, pv as f32]);
+                ot.list.value.extend_from_slice(cons);
+                ot.list.weight.push(w);
+                ot.list.voxels.push(1);
             }
         }
     }
-    if merge {
+    if !merge {
+        for ot in &mut out {
+            let l = &mut ot.list;
+            l.pixel.shrink_to_fit();
+            l.value.shrink_to_fit();
+            l.weight.shrink_to_fit();
+            l.voxels.shrink_to_fit();
+        }
+    } else {
         for (k, ot) in out.iter_mut().enumerate() {
             let c = layout.chans[k];
             let o = layout.in_sums(k);
+            let n = (0..pw * ph)
+                .filter(|px| sums[px * sw + o + c + 1] > 0.0)
+                .count();
+            let l = &mut ot.list;
+            l.pixel.reserve_exact(n);
+            l.value.reserve_exact(n * c);
+            l.weight.reserve_exact(n);
+            l.voxels.reserve_exact(n);
             for px in 0..pw * ph {
                 let s = &sums[px * sw + o..][..c + 2];
                 let w = s[0];
                 if s[c + 1] == 0.0 || w.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
                     continue;
                 }
-                ot.pixel.push([(px % pw) as f32, (px / pw) as f32]);
-                ot.value.extend(s[1..=c].iter().map(|x| x / w));
-                ot.weight.push(w);
-                ot.voxels.push(s[c + 1] as u32);
+                l.pixel.push([(px % pw) as f32, (px / pw) as f32]);
+                l.value.extend(s[1..=c].iter().map(|x| x / w));
+                l.weight.push(w);
+                l.voxels.push(s[c + 1] as u32);
             }
         }
     }

@@ -343,8 +343,14 @@ pub enum TensorData<'a> {
     F32(&'a [f32]),
     /// Little-endian i32.
     I32(&'a [i32]),
+    /// Little-endian u32.
+    U32(&'a [u32]),
     /// Bytes.
     U8(&'a [u8]),
+    /// f32 data in several slices, written one after another.
+    F32Parts(Vec<&'a [f32]>),
+    /// u32 data in several slices, written one after another.
+    U32Parts(Vec<&'a [u32]>),
     /// I32 run indices: `i` repeated `offsets[i + 1] - offsets[i]` times (a per-row group index
     /// written without materialising it).
     RunIndex(&'a [u32]),
@@ -355,8 +361,11 @@ impl TensorData<'_> {
         match self {
             TensorData::F32(_) => "F32",
             TensorData::I32(_) => "I32",
+            TensorData::U32(_) => "U32",
             TensorData::U8(_) => "U8",
             TensorData::RunIndex(_) => "I32",
+            TensorData::F32Parts(_) => "F32",
+            TensorData::U32Parts(_) => "U32",
         }
     }
 
@@ -364,8 +373,11 @@ impl TensorData<'_> {
         match self {
             TensorData::F32(d) => d.len() * 4,
             TensorData::I32(d) => d.len() * 4,
+            TensorData::U32(d) => d.len() * 4,
             TensorData::U8(d) => d.len(),
             TensorData::RunIndex(o) => o.last().map_or(0, |&l| l as usize - o[0] as usize) * 4,
+            TensorData::F32Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 4,
+            TensorData::U32Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 4,
         }
     }
 
@@ -381,6 +393,18 @@ impl TensorData<'_> {
                     w.write_all(&bytes)?;
                 }
             }
+            TensorData::I32(d) if cfg!(target_endian = "little") => {
+                w.write_all(bytemuck::cast_slice(d))?
+            }
+            TensorData::U32(d) if cfg!(target_endian = "little") => {
+                w.write_all(bytemuck::cast_slice(d))?
+            }
+            TensorData::U32(d) => {
+                for c in d.chunks(CHUNK) {
+                    let bytes: Vec<u8> = c.iter().flat_map(|v| v.to_le_bytes()).collect();
+                    w.write_all(&bytes)?;
+                }
+            }
             TensorData::I32(d) => {
                 for c in d.chunks(CHUNK) {
                     let bytes: Vec<u8> = c.iter().flat_map(|v| v.to_le_bytes()).collect();
@@ -388,6 +412,16 @@ impl TensorData<'_> {
                 }
             }
             TensorData::U8(d) => w.write_all(d)?,
+            TensorData::F32Parts(parts) => {
+                for d in parts {
+                    TensorData::F32(d).write_to(w)?;
+                }
+            }
+            TensorData::U32Parts(parts) => {
+                for d in parts {
+                    TensorData::U32(d).write_to(w)?;
+                }
+            }
             TensorData::RunIndex(o) => {
                 for (i, run) in o.windows(2).enumerate() {
                     let bytes = (i as i32).to_le_bytes().repeat((run[1] - run[0]) as usize);
