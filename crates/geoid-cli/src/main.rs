@@ -11,6 +11,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
+/// mimalloc keeps freed memory for reuse: phase 2 allocates and frees hundreds of megabytes in
+/// large blocks, which the system allocator maps fresh each time (a page fault per 4 KiB).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Geo-ID: make per-view intrinsic predictions consistent across views through a voxel
 /// consensus over the scene geometry.
 #[derive(Parser)]

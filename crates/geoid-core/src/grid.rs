@@ -53,6 +53,7 @@ impl ViewGrid {
     }
 
     /// Grid coordinates of an original-image point.
+    #[inline]
     pub fn from_image(&self, image_u: f64, image_v: f64) -> (f64, f64) {
         (
             (image_u + 0.5) * self.scale_x - 0.5 + self.offset_x,
@@ -61,6 +62,7 @@ impl ViewGrid {
     }
 
     /// Original-image coordinates of a grid point.
+    #[inline]
     pub fn to_image(&self, grid_u: f64, grid_v: f64) -> (f64, f64) {
         (
             (grid_u + 0.5 - self.offset_x) / self.scale_x - 0.5,
@@ -69,6 +71,7 @@ impl ViewGrid {
     }
 
     /// Coordinates on `other`'s grid of a point on this grid (both grids of the same image).
+    #[inline]
     pub fn map_to(&self, other: &ViewGrid, grid_u: f64, grid_v: f64) -> (f64, f64) {
         let (iu, iv) = self.to_image(grid_u, grid_v);
         other.from_image(iu, iv)
@@ -131,6 +134,7 @@ pub struct Affine2 {
 
 impl Affine2 {
     /// Applies the map.
+    #[inline]
     pub fn apply(&self, u: f64, v: f64) -> (f64, f64) {
         (self.a[0] * u + self.b[0], self.a[1] * v + self.b[1])
     }

@@ -34,23 +34,16 @@ impl Map {
     /// Bilinear interpolation at grid point `(u, v)` (pixel centres at integers) into `out`,
     /// replicating the border, so points up to half a pixel outside the outer centres still read
     /// the edge value.
+    #[inline]
     pub fn bilinear(&self, u: f64, v: f64, out: &mut [f32]) {
         self.read(&Tap::new(self.width, self.height, u, v), out);
     }
 
     /// Reads a precomputed [`Tap`] (for maps of the tap's size), so that several maps of one
     /// grid are read at one point for the cost of one coordinate computation.
+    #[inline]
     pub fn read(&self, tap: &Tap, out: &mut [f32]) {
-        let c = self.channels;
-        for (k, o) in out.iter_mut().enumerate().take(c) {
-            let a = self.data[tap.i00 * c + k];
-            let b = self.data[tap.i01 * c + k];
-            let d = self.data[tap.i10 * c + k];
-            let e = self.data[tap.i11 * c + k];
-            let top = a + (b - a) * tap.fx;
-            let bottom = d + (e - d) * tap.fx;
-            *o = top + (bottom - top) * tap.fy;
-        }
+        read_interleaved(&self.data, self.channels, tap, out);
     }
 
     /// The pixel that `(u, v)` rounds to, if it lies on the grid.
@@ -72,6 +65,7 @@ pub struct Tap {
 
 impl Tap {
     /// The tap at `(u, v)`, border replicated.
+    #[inline]
     pub fn new(width: usize, height: usize, u: f64, v: f64) -> Self {
         let uc = u.clamp(0.0, (width - 1) as f64);
         let vc = v.clamp(0.0, (height - 1) as f64);
@@ -91,7 +85,23 @@ impl Tap {
     }
 }
 
+/// Bilinear read of `channels` interleaved values per pixel at a [`Tap`], into `out`.
+#[inline]
+pub fn read_interleaved(data: &[f32], channels: usize, tap: &Tap, out: &mut [f32]) {
+    let c = channels;
+    for (k, o) in out.iter_mut().enumerate().take(c) {
+        let a = data[tap.i00 * c + k];
+        let b = data[tap.i01 * c + k];
+        let d = data[tap.i10 * c + k];
+        let e = data[tap.i11 * c + k];
+        let top = a + (b - a) * tap.fx;
+        let bottom = d + (e - d) * tap.fx;
+        *o = top + (bottom - top) * tap.fy;
+    }
+}
+
 /// The pixel of a `width x height` grid that `(u, v)` rounds to (half away from zero), if any.
+#[inline]
 pub fn round_to_pixel(width: usize, height: usize, u: f64, v: f64) -> Option<usize> {
     // round(u) lies in [0, W) exactly when u lies in (-0.5, W - 0.5) (halves go away from zero);
     // there u + 0.5 > 0 and truncating it is the rounding.

@@ -710,7 +710,9 @@ fn build_targets(
     let records = voxel_records(cells, mcs, &layout, config);
     let per_view: Vec<(usize, usize, Vec<ViewTargets>)> = (0..vis.len())
         .into_par_iter()
-        .map(|i| view_targets(i, vis, p, cells, mcs, &layout, &records, config))
+        .map_init(Scratchpad::default, |pad, i| {
+            view_targets(i, vis, p, cells, mcs, &layout, &records, config, pad)
+        })
         .collect();
     drop(records);
     summary.visible_pairs = per_view.iter().map(|t| t.0).sum();
@@ -832,6 +834,13 @@ struct ViewTargets {
     outliers: usize,
 }
 
+/// A worker's buffers for [`view_targets`]: the view's interleaved predictions and merge sums.
+#[derive(Default)]
+struct Scratchpad {
+    stack: Vec<f32>,
+    sums: Vec<f32>,
+}
+
 /// The targets of view `i`: (visible pairs, held-out visible pairs, per-modality targets).
 #[allow(clippy::too_many_arguments)]
 fn view_targets(
@@ -843,6 +852,7 @@ fn view_targets(
     layout: &Layout,
     records: &[f32],
     config: &ConsensusConfig,
+    pad: &mut Scratchpad,
 ) -> (usize, usize, Vec<ViewTargets>) {
     let dv = vis.view(i);
     let grid = &p.views[i];
@@ -852,29 +862,26 @@ fn view_targets(
         .collect();
     let (pw, ph) = (maps[0].width, maps[0].height);
     let ct = layout.total;
-    // The view's prediction channels interleaved per pixel, read through one tap.
-    let mut stack = vec![0f32; pw * ph * ct];
-    stack.par_chunks_mut(ct).enumerate().for_each(|(px, dst)| {
+    // The view's prediction channels interleaved per pixel, read through one tap. The buffers
+    // are the worker's own, reused from view to view: fresh ones would cost a page fault per
+    // 4 KiB, which at these sizes is more than the work itself.
+    let Scratchpad { stack, sums } = pad;
+    stack.clear();
+    stack.resize(pw * ph * ct, 0.0);
+    for (px, dst) in stack.chunks_exact_mut(ct).enumerate() {
         for (k, m) in maps.iter().enumerate() {
             let c = layout.chans[k];
             dst[layout.first[k]..layout.first[k] + c]
                 .copy_from_slice(&m.data[px * c..(px + 1) * c]);
         }
-    });
-    let stack = crate::map::Map {
-        width: pw,
-        height: ph,
-        channels: ct,
-        data: stack,
-    };
+    }
     let to_pred = vis.grids[i].affine_to(grid);
     let merge = config.targets == TargetForm::Pixel;
     let sw = layout.sums();
-    let mut sums = if merge {
-        vec![0f32; pw * ph * sw]
-    } else {
-        Vec::new()
-    };
+    sums.clear();
+    if merge {
+        sums.resize(pw * ph * sw, 0.0);
+    }
     let mut out: Vec<ViewTargets> = mcs.iter().map(|_| ViewTargets::default()).collect();
     let (mut visible, mut heldout_visible) = (0, 0);
     let r = layout.record();
@@ -889,7 +896,7 @@ fn view_targets(
             continue;
         }
         let (pu, pv) = to_pred.apply(u, vv);
-        stack.read(&Tap::new(pw, ph, pu, pv), &mut buf);
+        crate::map::read_interleaved(stack, ct, &Tap::new(pw, ph, pu, pv), &mut buf);
         // The merge pixel; a projection within half a pixel outside the grid joins the edge.
         let px = {
             let x = (pu + 0.5).clamp(0.0, (pw - 1) as f64) as usize;

@@ -55,6 +55,7 @@ impl<'a> DepthView<'a> {
     /// Eq. 2: the projected grid point `(u, v)` when the point is visible, else `None`.
     /// In bounds means the projection rounds to a pixel of the grid (and lies on the original
     /// image, not on padding), with z > 0; the depth is read at that nearest pixel.
+    #[inline]
     pub fn visible(&self, point: [f64; 3], eps: f64) -> Option<(f64, f64)> {
         let row = |r: usize| {
             let m = &self.projection[r];
