@@ -1,23 +1,16 @@
 //! Sorting millions of (key, index) pairs: the grouping step behind both the nearest-neighbour
-//! grid and the voxels. One counting pass scatters the pairs into buckets by the top bits of the
-//! key range; the buckets are then sorted independently in parallel. When the key range and the
-//! indices fit in 64 bits together (the usual case: a scene is a few thousand voxels across),
-//! each pair is packed into one u64 first, halving the bytes moved. Several times faster than
-//! a parallel comparison sort of the pairs, and the result is the same total order (key, then
-//! index).
+//! grid and the voxels. When the key range and the indices fit in 64 bits together (the usual
+//! case: a scene is a few thousand voxels across), each pair is packed into one u64 first, which
+//! halves the bytes moved and makes each comparison one instruction; measured on the 2-core
+//! machine this beat both a parallel sort of the pairs and a bucketed sort. The result is the
+//! same total order (key, then index) either way.
 
 use rayon::prelude::*;
-
-/// log2 of the bucket count.
-const BUCKET_BITS: u32 = 12;
-/// Below this many pairs a plain sort is faster.
-const SMALL: usize = 1 << 15;
 
 /// Sorts `pairs` by key, then by index.
 pub fn sort_pairs(pairs: Vec<(u64, u32)>) -> Vec<(u64, u32)> {
     let mut pairs = pairs;
-    if pairs.len() < SMALL {
-        pairs.sort_unstable();
+    if pairs.is_empty() {
         return pairs;
     }
     let (lo, hi, max_index) = pairs
@@ -33,12 +26,12 @@ pub fn sort_pairs(pairs: Vec<(u64, u32)>) -> Vec<(u64, u32)> {
     let key_bits = bits(hi - lo);
     let index_bits = bits(max_index as u64);
     if key_bits + index_bits <= 64 {
-        let packed: Vec<u64> = pairs
+        let mut sorted: Vec<u64> = pairs
             .par_iter()
             .map(|&(k, i)| ((k - lo) << index_bits) | i as u64)
             .collect();
         drop(pairs);
-        let sorted = bucket_sort(packed, |x| x);
+        sorted.par_sort_unstable();
         let mask = if index_bits == 0 {
             0
         } else {
@@ -49,55 +42,23 @@ pub fn sort_pairs(pairs: Vec<(u64, u32)>) -> Vec<(u64, u32)> {
             .map(|&x| ((x >> index_bits) + lo, (x & mask) as u32))
             .collect();
     }
-    bucket_sort(pairs, |p| p.0)
+    pairs.par_sort_unstable();
+    pairs
+}
+
+/// Where the runs of equal keys of sorted `pairs` start, plus `pairs.len()` at the end.
+pub fn run_starts(pairs: &[(u64, u32)]) -> Vec<usize> {
+    let mut starts: Vec<usize> = (0..pairs.len())
+        .into_par_iter()
+        .filter(|&i| i == 0 || pairs[i].0 != pairs[i - 1].0)
+        .collect();
+    starts.push(pairs.len());
+    starts
 }
 
 /// Number of bits needed to hold `x`.
 fn bits(x: u64) -> u32 {
     64 - x.leading_zeros()
-}
-
-/// Scatters `items` into buckets by the top bits of `key`'s range, then sorts every bucket in
-/// parallel. The items' own order must agree with `key` (it is the key, or the key comes first).
-fn bucket_sort<T, F>(items: Vec<T>, key: F) -> Vec<T>
-where
-    T: Copy + Ord + Send + Sync + Default,
-    F: Fn(T) -> u64 + Sync,
-{
-    let (lo, hi) = items
-        .par_iter()
-        .fold(
-            || (u64::MAX, 0u64),
-            |(lo, hi), &x| (lo.min(key(x)), hi.max(key(x))),
-        )
-        .reduce(|| (u64::MAX, 0u64), |a, b| (a.0.min(b.0), a.1.max(b.1)));
-    let shift = bits(hi - lo).saturating_sub(BUCKET_BITS);
-    let bucket = |x: T| ((key(x) - lo) >> shift) as usize;
-    let n_buckets = ((hi - lo) >> shift) as usize + 1;
-    let mut starts = vec![0usize; n_buckets + 1];
-    for &x in &items {
-        starts[bucket(x) + 1] += 1;
-    }
-    for b in 0..n_buckets {
-        starts[b + 1] += starts[b];
-    }
-    let mut cursor = starts.clone();
-    let mut out = vec![T::default(); items.len()];
-    for &x in &items {
-        let b = bucket(x);
-        out[cursor[b]] = x;
-        cursor[b] += 1;
-    }
-    drop(items);
-    let mut slices: Vec<&mut [T]> = Vec::with_capacity(n_buckets);
-    let mut rest: &mut [T] = &mut out;
-    for b in 0..n_buckets {
-        let (head, tail) = rest.split_at_mut(starts[b + 1] - starts[b]);
-        slices.push(head);
-        rest = tail;
-    }
-    slices.into_par_iter().for_each(|s| s.sort_unstable());
-    out
 }
 
 #[cfg(test)]
@@ -119,7 +80,19 @@ mod tests {
                 .collect();
             let mut want = pairs.clone();
             want.sort_unstable();
-            assert_eq!(sort_pairs(pairs), want, "n = {n}, spread = {spread}");
+            let sorted = sort_pairs(pairs);
+            assert_eq!(sorted, want, "n = {n}, spread = {spread}");
+            let runs = run_starts(&sorted);
+            assert_eq!(runs.last(), Some(&n));
+            assert!(runs
+                .windows(2)
+                .all(|w| w[0] < w[1] && sorted[w[0]].0 == sorted[w[1] - 1].0));
+            let distinct = {
+                let mut k: Vec<u64> = sorted.iter().map(|p| p.0).collect();
+                k.dedup();
+                k.len()
+            };
+            assert_eq!(runs.len() - 1, distinct);
         }
     }
 }

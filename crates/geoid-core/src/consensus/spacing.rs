@@ -10,6 +10,7 @@
 use rayon::prelude::*;
 
 use crate::consensus::robust::median;
+use crate::consensus::sort::{run_starts, sort_pairs};
 
 /// Bits per axis of a packed cell key.
 const KEY_BITS: u32 = 21;
@@ -49,19 +50,14 @@ impl<'a> CellGrid<'a> {
             .enumerate()
             .map(|(i, p)| (pack(grid.cell_of(p)), i as u32))
             .collect();
-        let pairs = crate::consensus::sort::sort_pairs(pairs);
-        let mut keys = Vec::new();
-        let mut starts = Vec::new();
-        for (i, &(k, _)) in pairs.iter().enumerate() {
-            if keys.last() != Some(&k) {
-                keys.push(k);
-                starts.push(i as u32);
-            }
-        }
-        starts.push(pairs.len() as u32);
-        grid.order = pairs.into_iter().map(|(_, i)| i).collect();
-        grid.keys = keys;
-        grid.starts = starts;
+        let pairs = sort_pairs(pairs);
+        let runs = run_starts(&pairs);
+        grid.keys = runs[..runs.len() - 1]
+            .par_iter()
+            .map(|&i| pairs[i].0)
+            .collect();
+        grid.starts = runs.into_iter().map(|i| i as u32).collect();
+        grid.order = pairs.into_par_iter().map(|(_, i)| i).collect();
         grid
     }
 

@@ -4,6 +4,7 @@
 
 use rayon::prelude::*;
 
+use crate::consensus::sort::{run_starts, sort_pairs};
 use crate::rng::mix64;
 
 /// Default minimum number of distinct views per voxel (section 3.3).
@@ -130,14 +131,8 @@ pub fn voxelize(obs: &Observations, size: f64, n_min: usize) -> Voxels {
         .filter_map(|(i, p)| key_of(p, size).map(|k| (k, i as u32)))
         .collect();
     let out_of_range = obs.len() - pairs.len();
-    let pairs = crate::consensus::sort::sort_pairs(pairs);
-    let mut bounds = Vec::new();
-    for i in 0..pairs.len() {
-        if i == 0 || pairs[i].0 != pairs[i - 1].0 {
-            bounds.push(i);
-        }
-    }
-    bounds.push(pairs.len());
+    let pairs = sort_pairs(pairs);
+    let bounds = run_starts(&pairs);
     let groups = bounds.len() - 1;
     let n_views: Vec<u32> = (0..groups)
         .into_par_iter()
@@ -153,24 +148,30 @@ pub fn voxelize(obs: &Observations, size: f64, n_min: usize) -> Voxels {
             views.len() as u32
         })
         .collect();
-    let mut vox = Voxels {
-        size,
-        out_of_range,
-        ..Default::default()
-    };
-    vox.starts.push(0);
-    for g in 0..groups {
-        if (n_views[g] as usize) < n_min.max(1) {
-            vox.dropped_sparse += 1;
-            continue;
-        }
-        let run = &pairs[bounds[g]..bounds[g + 1]];
-        vox.index.push(unpack(run[0].0));
-        vox.n_views.push(n_views[g]);
-        vox.members.extend(run.iter().map(|&(_, i)| i));
-        vox.starts.push(vox.members.len() as u32);
+    let keep: Vec<usize> = (0..groups)
+        .into_par_iter()
+        .filter(|&g| n_views[g] as usize >= n_min.max(1))
+        .collect();
+    let mut starts = Vec::with_capacity(keep.len() + 1);
+    starts.push(0u32);
+    for &g in &keep {
+        starts.push(starts[starts.len() - 1] + (bounds[g + 1] - bounds[g]) as u32);
     }
-    vox
+    Voxels {
+        size,
+        index: keep
+            .par_iter()
+            .map(|&g| unpack(pairs[bounds[g]].0))
+            .collect(),
+        n_views: keep.par_iter().map(|&g| n_views[g]).collect(),
+        members: keep
+            .par_iter()
+            .flat_map_iter(|&g| pairs[bounds[g]..bounds[g + 1]].iter().map(|&(_, i)| i))
+            .collect(),
+        starts,
+        dropped_sparse: groups - keep.len(),
+        out_of_range,
+    }
 }
 
 /// The held-out flags: the `round(share * N)` voxels with the smallest seeded hash of their
