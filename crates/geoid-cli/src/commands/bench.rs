@@ -39,6 +39,10 @@ pub struct ConsensusBench {
     /// Write the table as Markdown.
     #[arg(long, value_name = "FILE")]
     pub markdown: Option<PathBuf>,
+    /// Relative depth noise of the synthetic geometry (0 = exact; VGGT-like clouds are noisy,
+    /// which makes voxels larger and fewer).
+    #[arg(long, default_value_t = 0.0)]
+    pub depth_noise: f64,
 }
 
 #[derive(Serialize)]
@@ -93,6 +97,7 @@ fn consensus(a: ConsensusBench) -> Result<()> {
         let dir = workdir.join(format!("views_{v}"));
         let config = SyntheticConfig {
             views: v,
+            depth_noise: a.depth_noise,
             ..Default::default()
         };
         let [geometry, predictions, _] = super::synth::write_scene(&dir, &config)?;

@@ -404,7 +404,13 @@ pub fn run(
                         "the median nearest-neighbour distance is 0 (most points are duplicates); \
                          pass --voxel-size",
                     )),
-                    None => 1.0,
+                    None => {
+                        tracing::warn!(
+                            "fewer than two points survive the confidence filter: nothing to \
+                             compare, the consensus is empty"
+                        );
+                        1.0
+                    }
                 }
             }
         };
@@ -442,7 +448,14 @@ pub fn run(
     let n_points: Vec<u32> = (0..vox.len())
         .map(|v| vox.members_of(v).len() as u32)
         .collect();
-    let voxels::Voxels { index, n_views, .. } = vox;
+    let voxels::Voxels {
+        index,
+        n_views,
+        members,
+        starts,
+        ..
+    } = vox;
+    drop((members, starts));
     let cells = VoxelCells {
         index: &index,
         n_views: &n_views,
