@@ -11,6 +11,7 @@ use rayon::prelude::*;
 
 use crate::consensus::robust::median;
 use crate::consensus::sort::{run_starts, sort_pairs};
+use crate::rng::mix64;
 
 /// Bits per axis of a packed cell key.
 const KEY_BITS: u32 = 21;
@@ -22,8 +23,7 @@ struct CellGrid<'a> {
     origin: [f64; 3],
     cell: f64,
     dims: [i64; 3],
-    keys: Vec<u64>,
-    starts: Vec<u32>,
+    table: CellTable,
     order: Vec<u32>,
 }
 
@@ -41,8 +41,7 @@ impl<'a> CellGrid<'a> {
             origin: lo,
             cell,
             dims,
-            keys: Vec::new(),
-            starts: Vec::new(),
+            table: CellTable::default(),
             order: Vec::new(),
         };
         let pairs: Vec<(u64, u32)> = points
@@ -52,11 +51,7 @@ impl<'a> CellGrid<'a> {
             .collect();
         let pairs = sort_pairs(pairs);
         let runs = run_starts(&pairs);
-        grid.keys = runs[..runs.len() - 1]
-            .par_iter()
-            .map(|&i| pairs[i].0)
-            .collect();
-        grid.starts = runs.into_iter().map(|i| i as u32).collect();
+        grid.table = CellTable::new(&pairs, &runs);
         grid.order = pairs.into_par_iter().map(|(_, i)| i).collect();
         grid
     }
@@ -70,9 +65,9 @@ impl<'a> CellGrid<'a> {
     }
 
     fn cell_points(&self, c: [i64; 3]) -> &[u32] {
-        match self.keys.binary_search(&pack(c)) {
-            Ok(i) => &self.order[self.starts[i] as usize..self.starts[i + 1] as usize],
-            Err(_) => &[],
+        match self.table.get(pack(c)) {
+            Some((a, b)) => &self.order[a as usize..b as usize],
+            None => &[],
         }
     }
 
@@ -112,6 +107,58 @@ impl<'a> CellGrid<'a> {
                 let d2: f64 = (0..3).map(|k| (o[k] as f64 - p[k] as f64).powi(2)).sum();
                 *best = best.min(d2);
             }
+        }
+    }
+}
+
+/// Occupied cells in an open-addressing hash table: a query looks up dozens of cells, and a
+/// probe into a table that is at most half full costs one or two cache misses where a binary
+/// search over a million keys costs twenty.
+#[derive(Default)]
+struct CellTable {
+    /// (key, start, end) per slot; `key == EMPTY` marks a free slot.
+    slots: Vec<(u64, u32, u32)>,
+    mask: usize,
+}
+
+/// Packed cell keys use 63 bits, so this value never occurs.
+const EMPTY: u64 = u64::MAX;
+
+impl CellTable {
+    /// The table of the runs of sorted `pairs` (`runs` as from `run_starts`).
+    fn new(pairs: &[(u64, u32)], runs: &[usize]) -> Self {
+        let cells = runs.len() - 1;
+        let size = (2 * cells).next_power_of_two().max(2);
+        let mut t = CellTable {
+            slots: vec![(EMPTY, 0, 0); size],
+            mask: size - 1,
+        };
+        for w in runs.windows(2) {
+            let key = pairs[w[0]].0;
+            let mut i = mix64(key) as usize & t.mask;
+            while t.slots[i].0 != EMPTY {
+                i = (i + 1) & t.mask;
+            }
+            t.slots[i] = (key, w[0] as u32, w[1] as u32);
+        }
+        t
+    }
+
+    /// The range of `order` holding the cell's points.
+    fn get(&self, key: u64) -> Option<(u32, u32)> {
+        if self.slots.is_empty() {
+            return None;
+        }
+        let mut i = mix64(key) as usize & self.mask;
+        loop {
+            let (k, a, b) = self.slots[i];
+            if k == key {
+                return Some((a, b));
+            }
+            if k == EMPTY {
+                return None;
+            }
+            i = (i + 1) & self.mask;
         }
     }
 }
@@ -185,7 +232,7 @@ fn cell_size(lo: [f64; 3], hi: [f64; 3], n: usize) -> f64 {
         longest / n as f64
     };
     let floor = longest / KEY_MAX as f64;
-    (2.0 * spacing).max(floor).max(f64::MIN_POSITIVE)
+    spacing.max(floor).max(f64::MIN_POSITIVE)
 }
 
 #[cfg(test)]
