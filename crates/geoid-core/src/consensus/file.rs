@@ -13,7 +13,7 @@ use crate::consensus::{
 };
 use crate::error::{Error, Result};
 use crate::io::safetensors::{SafetensorsFile, SafetensorsWriter, TensorData};
-use crate::io::views::{parse_views, views_json, VIEWS_KEY};
+use crate::io::views::{parse_view_list, views_json, VIEWS_KEY};
 use crate::predictions::Modality;
 
 /// Value of the `format` metadata entry.
@@ -150,8 +150,7 @@ fn views_of(f: &SafetensorsFile, key: &str, path: &Path) -> Result<Vec<crate::gr
     let Some(meta) = f.metadata(key) else {
         return Err(Error::format(path, format!("has no `{key}` metadata")));
     };
-    let count = serde_json::from_str::<Vec<serde_json::Value>>(meta).map_or(0, |v| v.len());
-    Ok(parse_views(path, Some(meta), count, 0, 0)?.views)
+    parse_view_list(path, meta)
 }
 
 /// Reads a consensus file.

@@ -47,12 +47,7 @@ pub fn parse_views(
             assumed: true,
         });
     };
-    let views: Vec<ViewGrid> = serde_json::from_str(json).map_err(|e| {
-        Error::format(
-            path,
-            format!("`views` metadata is not a list of {{name, image_width, image_height, scale_x, scale_y, offset_x, offset_y}}: {e}"),
-        )
-    })?;
+    let views = parse_view_list(path, json)?;
     if views.len() != count {
         return Err(Error::format(
             path,
@@ -62,6 +57,21 @@ pub fn parse_views(
             ),
         ));
     }
+    Ok(ParsedViews {
+        views,
+        assumed: false,
+    })
+}
+
+/// Parses a JSON list of view grids (a `views` entry or a `views.json` file) and checks that
+/// every grid map is usable and every name unique.
+pub fn parse_view_list(path: &Path, json: &str) -> Result<Vec<ViewGrid>> {
+    let views: Vec<ViewGrid> = serde_json::from_str(json).map_err(|e| {
+        Error::format(
+            path,
+            format!("`views` is not a list of {{name, image_width, image_height, scale_x, scale_y, offset_x, offset_y}}: {e}"),
+        )
+    })?;
     if let Some(bad) = views.iter().find(|v| !v.is_valid()) {
         return Err(Error::format(
             path,
@@ -72,10 +82,7 @@ pub fn parse_views(
         ));
     }
     check_unique_names(path, &views)?;
-    Ok(ParsedViews {
-        views,
-        assumed: false,
-    })
+    Ok(views)
 }
 
 /// View names must be unique: they are the key that matches views across files.

@@ -34,7 +34,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::grid::ViewGrid;
 use crate::io::image::{read_image, srgb_to_linear, write_exr, write_png, PngBits};
-use crate::io::views::{check_unique_names, views_json};
+use crate::io::views::{check_unique_names, parse_view_list, views_json};
 use crate::map::Map;
 use crate::predictions::{file, Modality, Predictions};
 
@@ -239,23 +239,7 @@ fn same(a: f32, b: f32) -> bool {
 /// Reads and checks `<dir>/views.json`.
 fn read_views_file(path: &Path) -> Result<Vec<ViewGrid>> {
     let text = fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let views: Vec<ViewGrid> = serde_json::from_str(&text).map_err(|e| {
-        Error::format(
-            path,
-            format!("is not a list of {{name, image_width, image_height, scale_x, scale_y, offset_x, offset_y}}: {e}"),
-        )
-    })?;
-    if let Some(bad) = views.iter().find(|v| !v.is_valid()) {
-        return Err(Error::format(
-            path,
-            format!(
-                "view `{}` has an invalid grid map (sizes must be > 0, scales > 0 and finite)",
-                bad.name
-            ),
-        ));
-    }
-    check_unique_names(path, &views)?;
-    Ok(views)
+    parse_view_list(path, &text)
 }
 
 /// Reads a predictions folder (see the module docs for the layout and the rules).
