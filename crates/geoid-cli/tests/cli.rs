@@ -45,23 +45,58 @@ fn synth(dir: &Path, views: usize) {
     ]);
 }
 
+/// Arguments of `geoid consensus` on files of `dir`.
+fn consensus(dir: &Path, geometry: &str, predictions: &str, out: &str) -> Vec<String> {
+    let p = |n: &str| dir.join(n).to_str().unwrap().to_string();
+    [
+        "consensus",
+        "--geometry",
+        &p(geometry),
+        "--predictions",
+        &p(predictions),
+        "--out",
+        &p(out),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// Arguments of `geoid eval` on files of `dir`, JSON to `json`.
+fn eval(dir: &Path, consensus: &str, predictions: &str, json: &str) -> Vec<String> {
+    let p = |n: &str| dir.join(n).to_str().unwrap().to_string();
+    [
+        "eval",
+        "--consensus",
+        &p(consensus),
+        "--predictions",
+        &p(predictions),
+        "--json",
+        &p(json),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(|s| s.as_str()).collect()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 #[test]
 fn synth_consensus_eval_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     synth(d, 4);
-    let p = |n: &str| d.join(n).to_str().unwrap().to_string();
-    ok(&[
-        "consensus",
-        "--geometry",
-        &p("geometry.safetensors"),
-        "--predictions",
-        &p("predictions.safetensors"),
-        "--out",
-        &p("c.safetensors"),
-    ]);
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("c.json")).unwrap()).unwrap();
+    ok(&strs(&consensus(
+        d,
+        "geometry.safetensors",
+        "predictions.safetensors",
+        "c.safetensors",
+    )));
+    let summary = json(&d.join("c.json"));
     let voxels = summary["voxels"].as_u64().unwrap();
     assert!(voxels > 100, "{summary}");
     assert_eq!(
@@ -69,34 +104,24 @@ fn synth_consensus_eval_end_to_end() {
         (voxels as f64 * 0.2).round() as u64
     );
     assert!(summary["peak_rss_bytes"].as_u64().unwrap() > 0);
-    let table = ok(&[
-        "eval",
-        "--consensus",
-        &p("c.safetensors"),
-        "--predictions",
-        &p("predictions.safetensors"),
-        "--json",
-        &p("eval.json"),
-        "--gt",
-        &p("truth.safetensors"),
+    let mut args = eval(d, "c.safetensors", "predictions.safetensors", "eval.json");
+    args.extend([
+        "--gt".to_string(),
+        d.join("truth.safetensors").to_str().unwrap().to_string(),
     ]);
+    let table = ok(&strs(&args));
     assert!(
         table.contains("albedo") && table.contains("voxels scored"),
         "{table}"
     );
-    let pred: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("eval.json")).unwrap()).unwrap();
-    ok(&[
-        "eval",
-        "--consensus",
-        &p("c.safetensors"),
-        "--predictions",
-        &p("truth.safetensors"),
-        "--json",
-        &p("truth-eval.json"),
-    ]);
-    let truth: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("truth-eval.json")).unwrap()).unwrap();
+    let pred = json(&d.join("eval.json"));
+    ok(&strs(&eval(
+        d,
+        "c.safetensors",
+        "truth.safetensors",
+        "truth-eval.json",
+    )));
+    let truth = json(&d.join("truth-eval.json"));
     for m in ["albedo", "roughness", "metallic"] {
         let (a, b) = (
             pred[m]["mad"].as_f64().unwrap(),
@@ -113,37 +138,109 @@ fn synth_consensus_eval_end_to_end() {
 }
 
 #[test]
+fn folder_predictions_give_the_same_consensus_as_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    synth(d, 3);
+    ok(&[
+        "synth",
+        "--out",
+        d.join("f").to_str().unwrap(),
+        "--views",
+        "3",
+        "--width",
+        "98",
+        "--height",
+        "70",
+        "--pred-width",
+        "80",
+        "--pred-height",
+        "60",
+        "--folders",
+    ]);
+    let f = d.join("f");
+    assert!(
+        f.join("predictions/img_000/albedo.exr").exists()
+            && f.join("predictions/img_000/albedo.png").exists()
+    );
+    ok(&strs(&consensus(
+        &f,
+        "geometry.safetensors",
+        "predictions.safetensors",
+        "a.safetensors",
+    )));
+    ok(&strs(&consensus(
+        &f,
+        "geometry.safetensors",
+        "predictions",
+        "b.safetensors",
+    )));
+    let (a, b) = (json(&f.join("a.json")), json(&f.join("b.json")));
+    // EXR is lossless: the same voxels, the same targets.
+    assert_eq!(a["voxels"], b["voxels"]);
+    assert_eq!(a["targets"], b["targets"]);
+    ok(&strs(&eval(&f, "a.safetensors", "predictions", "ea.json")));
+    ok(&strs(&eval(
+        &f,
+        "a.safetensors",
+        "predictions.safetensors",
+        "eb.json",
+    )));
+    assert_eq!(
+        json(&f.join("ea.json"))["albedo"],
+        json(&f.join("eb.json"))["albedo"]
+    );
+}
+
+#[test]
 fn bad_inputs_name_the_file_and_the_problem() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     synth(d, 3);
     let p = |n: &str| d.join(n).to_str().unwrap().to_string();
     // A missing geometry file.
-    let e = err(&[
-        "consensus",
-        "--geometry",
-        &p("nope.safetensors"),
-        "--predictions",
-        &p("predictions.safetensors"),
-    ]);
+    let e = err(&strs(&consensus(
+        d,
+        "nope.safetensors",
+        "predictions.safetensors",
+        "c.safetensors",
+    )));
     assert!(
         e.contains("nope.safetensors") && e.contains("no such"),
         "{e}"
     );
     // Not a safetensors file.
     std::fs::write(d.join("junk.safetensors"), b"junk").unwrap();
-    let e = err(&[
-        "consensus",
-        "--geometry",
-        &p("junk.safetensors"),
-        "--predictions",
-        &p("predictions.safetensors"),
-    ]);
+    let e = err(&strs(&consensus(
+        d,
+        "junk.safetensors",
+        "predictions.safetensors",
+        "c.safetensors",
+    )));
     assert!(
         e.contains("junk.safetensors") && e.contains("not a safetensors file"),
         "{e}"
     );
-    // Predictions of other views.
+    // A geometry file given as predictions.
+    let e = err(&strs(&consensus(
+        d,
+        "geometry.safetensors",
+        "geometry.safetensors",
+        "c.safetensors",
+    )));
+    assert!(
+        e.contains("geometry.safetensors") && e.contains("holds none of the tensors"),
+        "{e}"
+    );
+    // Output over an input.
+    let e = err(&strs(&consensus(
+        d,
+        "geometry.safetensors",
+        "predictions.safetensors",
+        "predictions.safetensors",
+    )));
+    assert!(e.contains("overwrite an input"), "{e}");
+    // Predictions of the same view names made from images of another size.
     let other = d.join("other");
     ok(&[
         "synth",
@@ -160,26 +257,6 @@ fn bad_inputs_name_the_file_and_the_problem() {
         "--pred-height",
         "16",
     ]);
-    let e = err(&[
-        "consensus",
-        "--geometry",
-        &p("geometry.safetensors"),
-        "--predictions",
-        other.join("geometry.safetensors").to_str().unwrap(),
-    ]);
-    assert!(e.contains("geometry.safetensors"), "{e}");
-    // Output over an input.
-    let e = err(&[
-        "consensus",
-        "--geometry",
-        &p("geometry.safetensors"),
-        "--predictions",
-        &p("predictions.safetensors"),
-        "--out",
-        &p("predictions.safetensors"),
-    ]);
-    assert!(e.contains("overwrite an input"), "{e}");
-    // A predictions file from a different image size than the geometry.
     let e = err(&[
         "consensus",
         "--geometry",
@@ -204,6 +281,7 @@ fn help_explains_the_options() {
         "--eps",
         "--outlier-k",
         "--sigma-floor",
+        "--targets",
     ] {
         assert!(h.contains(needle), "help lacks {needle}");
     }

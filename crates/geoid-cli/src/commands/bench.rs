@@ -100,7 +100,7 @@ fn consensus(a: ConsensusBench) -> Result<()> {
             depth_noise: a.depth_noise,
             ..Default::default()
         };
-        let [geometry, predictions, _] = super::synth::write_scene(&dir, &config)?;
+        let [geometry, predictions, _] = super::synth::write_scene(&dir, &config, false)?;
         let out = dir.join("consensus.safetensors");
         let mut summaries: Vec<Summary> = Vec::new();
         for _ in 0..a.runs {

@@ -5,6 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
+use geoid_core::io::image::PngBits;
+use geoid_core::predictions::folder::FolderWriteOptions;
 use geoid_core::synthetic::{generate, SyntheticConfig};
 use geoid_core::{geometry, predictions};
 
@@ -48,6 +50,10 @@ pub struct Args {
     /// Relative depth noise on the geometry.
     #[arg(long, default_value_t = 0.0)]
     pub depth_noise: f64,
+    /// Also write the predictions and the truth in the folder form (OUT/predictions/,
+    /// OUT/truth/: one subfolder per view, EXR plus 16-bit PNG), as other tools would write them.
+    #[arg(long)]
+    pub folders: bool,
 }
 
 /// Runs the command.
@@ -68,13 +74,14 @@ pub fn run(a: Args) -> Result<()> {
             pixel_noise: a.pixel_noise,
             depth_noise: a.depth_noise,
         },
+        a.folders,
     )?;
     println!("{}", a.out.display());
     Ok(())
 }
 
-/// Generates and writes a scene; returns the three paths.
-pub fn write_scene(out: &Path, config: &SyntheticConfig) -> Result<[PathBuf; 3]> {
+/// Generates and writes a scene; returns the three file paths.
+pub fn write_scene(out: &Path, config: &SyntheticConfig, folders: bool) -> Result<[PathBuf; 3]> {
     anyhow::ensure!(config.views >= 1, "--views must be at least 1");
     anyhow::ensure!(
         config.width >= 2
@@ -94,6 +101,14 @@ pub fn write_scene(out: &Path, config: &SyntheticConfig) -> Result<[PathBuf; 3]>
     geometry::file::write(&paths[0], &scene.geometry)?;
     predictions::file::write(&paths[1], &scene.predictions)?;
     predictions::file::write(&paths[2], &scene.truth)?;
+    if folders {
+        let opts = FolderWriteOptions {
+            exr: true,
+            png: Some(PngBits::Sixteen),
+        };
+        predictions::folder::write(&out.join("predictions"), &scene.predictions, &opts)?;
+        predictions::folder::write(&out.join("truth"), &scene.truth, &opts)?;
+    }
     pb.finish_and_clear();
     Ok(paths)
 }
