@@ -21,7 +21,7 @@ pub struct Args {
     /// Geometry: geometry.safetensors, a VGGT predictions.npz, or a COLMAP model folder.
     #[arg(long, value_name = "FILE|DIR")]
     pub geometry: PathBuf,
-    /// COLMAP dense depth maps (default: <model>/../stereo/depth_maps).
+    /// COLMAP dense depth maps (default: MODEL/../stereo/depth_maps, the COLMAP dense workspace layout).
     #[arg(long, value_name = "DIR")]
     pub depth_maps: Option<PathBuf>,
     /// Initial per-view predictions: a predictions.safetensors or a folder with one subfolder

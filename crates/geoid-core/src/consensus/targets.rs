@@ -12,7 +12,7 @@ pub const SIGMA_FLOOR: f64 = 0.01;
 pub enum TargetForm {
     /// One target per prediction pixel: the visible voxels whose projections round to that pixel
     /// merged into one target at the pixel centre, with the weighted mean value and the summed
-    /// weight. Since every value lies in [0, 1], |residual| <= 1 = delta_H and the Huber loss is
+    /// weight. Since every value lies in `[0, 1]`, |residual| <= 1 = delta_H and the Huber loss is
     /// exactly quadratic, so the merged target gives the same loss as its voxels up to where
     /// inside the pixel they land. Keeps the target count at most the pixel count: with many
     /// views voxels shrink below a pixel and the literal form grows with views squared.

@@ -8,7 +8,7 @@
 //!
 //! A ground-truth pixel is scored only if its centre lies on the original image (padding bands of
 //! a padded grid have no truth) and its values are finite: NaN is how ground truth says "no
-//! truth here" (background, holes). Values on both sides are clamped to [0, 1] first, in linear
+//! truth here" (background, holes). Values on both sides are clamped to `[0, 1]` first, in linear
 //! space, since that is the range every modality is defined on and a predictor's overshoot is
 //! not worse than the nearest valid value; a NaN prediction counts as 0, the worst guess for
 //! most pixels rather than a hole that would hide it.
@@ -156,7 +156,7 @@ pub fn quality(pred: &Predictions, gt: &Predictions) -> Result<Quality> {
     })
 }
 
-/// A prediction resampled onto a ground-truth grid, both clamped to [0, 1].
+/// A prediction resampled onto a ground-truth grid, both clamped to `[0, 1]`.
 struct Resampled {
     width: usize,
     height: usize,

@@ -1,8 +1,8 @@
 //! `geometry.safetensors`: the project's geometry file (README, "File formats").
 //!
-//! Tensors `world_points` [S,H,W,3] f32, `world_points_conf` [S,H,W], `depth` [S,H,W] (a
-//! trailing 1, as VGGT writes it, is accepted), `depth_conf` [S,H,W], `extrinsic` [S,3,4]
-//! (camera-from-world, OpenCV), `intrinsic` [S,3,3]; metadata `views`.
+//! Tensors `world_points` `[S,H,W,3]` f32, `world_points_conf` `[S,H,W]`, `depth` `[S,H,W]` (a
+//! trailing 1, as VGGT writes it, is accepted), `depth_conf` `[S,H,W]`, `extrinsic` `[S,3,4]`
+//! (camera-from-world, OpenCV), `intrinsic` `[S,3,3]`; metadata `views`.
 
 use std::path::Path;
 

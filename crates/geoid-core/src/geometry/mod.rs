@@ -1,6 +1,6 @@
 //! Phase 1 of the paper: per-view world points, confidences, depth and cameras.
 //!
-//! Sources: the project's `geometry.safetensors` ([`file`]), the `predictions.npz` of the
+//! Sources: the project's `geometry.safetensors` ([`file`](mod@file)), the `predictions.npz` of the
 //! reference VGGT demo ([`npz`]), and COLMAP models with dense depth ([`colmap`]).
 
 pub mod colmap;

@@ -2,7 +2,7 @@
 //!
 //! Maps live in memory as linear f32 and the two formats differ only in how they get there:
 //!
-//! - PNG stores integers, so reading scales them to [0, 1] and writing clamps and rounds. Whether
+//! - PNG stores integers, so reading scales them to `[0, 1]` and writing clamps and rounds. Whether
 //!   those numbers are sRGB-encoded is a property of the *content* (albedo is a colour and is
 //!   conventionally sRGB in 8/16-bit files; roughness and metallicity are data and are not), so
 //!   [`read_image`] returns the stored values and the caller decodes with [`srgb_to_linear`] where
@@ -53,7 +53,7 @@ fn format_of(path: &Path) -> Option<Format> {
 
 /// Reads a PNG or EXR image into a map: 1 channel for gray or single-channel images, 3 for colour.
 ///
-/// PNG values are scaled to [0, 1] and returned as stored (no sRGB decoding, see the module
+/// PNG values are scaled to `[0, 1]` and returned as stored (no sRGB decoding, see the module
 /// docs); alpha is dropped because no modality uses it. EXR values are returned as stored.
 pub fn read_image(path: &Path) -> Result<Map> {
     match format_of(path) {
@@ -280,7 +280,7 @@ fn check_writable(path: &Path, map: &Map, what: &str) -> Result<()> {
 
 /// Writes a 1- or 3-channel map as a gray or RGB PNG, atomically.
 ///
-/// Values are clamped to [0, 1] (NaN is written as 0), sRGB-encoded when `encode_srgb` (for
+/// Values are clamped to `[0, 1]` (NaN is written as 0), sRGB-encoded when `encode_srgb` (for
 /// albedo, so 8 bits spend their levels where the eye sees them) or kept linear otherwise, then
 /// rounded to the nearest level. sRGB-encoded files carry an `sRGB` chunk so viewers show them
 /// right; linear ones carry no colour chunk, as is usual for data textures.

@@ -1,4 +1,4 @@
-//! `predictions.safetensors`: `albedo` [S,h,w,3], `roughness` [S,h,w], `metallic` [S,h,w], all
+//! `predictions.safetensors`: `albedo` `[S,h,w,3]`, `roughness` `[S,h,w]`, `metallic` `[S,h,w]`, all
 //! linear, plus the `views` metadata. Absent modalities are absent tensors.
 
 use std::path::Path;

@@ -2,7 +2,7 @@
 //! always in linear space in memory.
 //!
 //! Two interchangeable on-disk forms: a folder with one subfolder per view ([`folder`]) and one
-//! `predictions.safetensors` ([`file`]). Ground-truth maps use the same forms.
+//! `predictions.safetensors` ([`file`](mod@file)). Ground-truth maps use the same forms.
 
 pub mod file;
 pub mod folder;
@@ -19,9 +19,9 @@ use crate::map::Map;
 pub enum Modality {
     /// Diffuse base colour, linear RGB.
     Albedo,
-    /// Perceptual roughness in [0, 1].
+    /// Perceptual roughness in `[0, 1]`.
     Roughness,
-    /// Metallicity in [0, 1].
+    /// Metallicity in `[0, 1]`.
     Metallic,
 }
 
