@@ -111,8 +111,10 @@ pub fn run(args: Args) -> Result<()> {
     let predictions =
         read_predictions(&args.predictions)?.matched_to(&geometry.views, &args.predictions)?;
     let load = t.elapsed().as_secs_f64();
-    pb.set_message("voxel consensus");
-    let mut result = consensus::run(geometry, &predictions, &config).with_context(|| {
+    let mut result = consensus::run_with_progress(geometry, &predictions, &config, &mut |stage| {
+        pb.set_message(stage.to_string())
+    })
+    .with_context(|| {
         format!(
             "consensus of {} and {}",
             args.geometry.display(),

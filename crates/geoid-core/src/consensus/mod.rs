@@ -333,6 +333,17 @@ pub fn run(
     predictions: &Predictions,
     config: &ConsensusConfig,
 ) -> Result<Consensus> {
+    run_with_progress(geometry, predictions, config, &mut |_| {})
+}
+
+/// [`run`], naming each stage to `progress` as it starts (for a progress display: at 100+ views
+/// the run takes tens of seconds).
+pub fn run_with_progress(
+    geometry: Geometry,
+    predictions: &Predictions,
+    config: &ConsensusConfig,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Consensus> {
     check_config(config)?;
     geometry.validate()?;
     let s = geometry.num_views();
@@ -360,6 +371,7 @@ pub fn run(
         ..Default::default()
     };
 
+    progress("confidence filter");
     let t = Instant::now();
     let obs = filter_points(&geometry, config, &mut summary)?;
     // Only what eq. 2 needs stays; the points and confidences go now.
@@ -388,6 +400,7 @@ pub fn run(
     };
     summary.seconds.filter = t.elapsed().as_secs_f64();
 
+    progress("voxel size (median nearest-neighbour distance)");
     let t = Instant::now();
     let voxel_size =
         match config.voxel_size {
@@ -417,6 +430,7 @@ pub fn run(
     summary.voxel_size = voxel_size;
     summary.seconds.voxel_size = t.elapsed().as_secs_f64();
 
+    progress("voxels");
     let t = Instant::now();
     let vox = voxelize(&obs, voxel_size, config.n_min);
     let heldout = split_heldout(&vox.index, config.holdout, config.seed);
@@ -438,12 +452,14 @@ pub fn run(
         );
     }
 
+    progress("weighted medians and MADs");
     let t = Instant::now();
     let modality_consensus =
         voxel_consensus(&geo_views, geo_width, predictions, &obs, &vox, &modalities);
     drop(obs);
     summary.seconds.consensus = t.elapsed().as_secs_f64();
 
+    progress("visibility and targets");
     let t = Instant::now();
     let n_points: Vec<u32> = (0..vox.len())
         .map(|v| vox.members_of(v).len() as u32)
