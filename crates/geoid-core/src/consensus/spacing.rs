@@ -176,8 +176,33 @@ pub fn median_nn_distance(points: &[[f32; 3]], queries: &[usize]) -> Option<f64>
     let (lo, hi) = bounds(points);
     let mut cell = cell_size(lo, hi, points.len());
     let longest = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+    let mut pilot_done = false;
     loop {
         let grid = CellGrid::new(points, lo, hi, cell);
+        // A pilot of a few hundred queries checks the cell size against the distances that are
+        // actually there: a thick, noisy cloud has much larger ones than its bounding box
+        // suggests, and then one rebuild at twice the pilot median keeps each query to a few
+        // cells. (Cells that are too large only cost distance checks, not a rebuild.)
+        if !pilot_done {
+            pilot_done = true;
+            let step = (queries.len() / PILOT).max(1);
+            let mut pilot: Vec<f32> = queries
+                .par_iter()
+                .step_by(step)
+                .map(|&q| grid.nearest(q, RINGS).map_or(f32::INFINITY, |d| d as f32))
+                .collect();
+            if let Some(p) = median(&mut pilot).filter(|p| *p > 0.0) {
+                let p = if p.is_finite() {
+                    p as f64
+                } else {
+                    cell * RINGS as f64
+                };
+                if p > 2.0 * cell {
+                    cell = (2.0 * p).max(longest / KEY_MAX as f64);
+                    continue;
+                }
+            }
+        }
         // Far queries count as +inf: the median is exact as long as it lands on a near one.
         let mut d: Vec<f32> = queries
             .par_iter()
@@ -194,6 +219,9 @@ pub fn median_nn_distance(points: &[[f32; 3]], queries: &[usize]) -> Option<f64>
         cell *= 4.0;
     }
 }
+
+/// Queries in the pilot that checks the cell size.
+const PILOT: usize = 500;
 
 fn bounds(points: &[[f32; 3]]) -> ([f64; 3], [f64; 3]) {
     points
@@ -232,7 +260,7 @@ fn cell_size(lo: [f64; 3], hi: [f64; 3], n: usize) -> f64 {
         longest / n as f64
     };
     let floor = longest / KEY_MAX as f64;
-    spacing.max(floor).max(f64::MIN_POSITIVE)
+    (2.0 * spacing).max(floor).max(f64::MIN_POSITIVE)
 }
 
 #[cfg(test)]
