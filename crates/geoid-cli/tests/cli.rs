@@ -198,48 +198,42 @@ fn bad_inputs_name_the_file_and_the_problem() {
     let d = dir.path();
     synth(d, 3);
     let p = |n: &str| d.join(n).to_str().unwrap().to_string();
-    // A missing geometry file.
-    let e = err(&strs(&consensus(
-        d,
-        "nope.safetensors",
-        "predictions.safetensors",
-        "c.safetensors",
-    )));
-    assert!(
-        e.contains("nope.safetensors") && e.contains("no such"),
-        "{e}"
-    );
-    // Not a safetensors file.
     std::fs::write(d.join("junk.safetensors"), b"junk").unwrap();
-    let e = err(&strs(&consensus(
-        d,
-        "junk.safetensors",
-        "predictions.safetensors",
-        "c.safetensors",
-    )));
-    assert!(
-        e.contains("junk.safetensors") && e.contains("not a safetensors file"),
-        "{e}"
-    );
-    // A geometry file given as predictions.
-    let e = err(&strs(&consensus(
-        d,
-        "geometry.safetensors",
-        "geometry.safetensors",
-        "c.safetensors",
-    )));
-    assert!(
-        e.contains("geometry.safetensors") && e.contains("holds none of the tensors"),
-        "{e}"
-    );
-    // Output over an input.
-    let e = err(&strs(&consensus(
-        d,
-        "geometry.safetensors",
-        "predictions.safetensors",
-        "predictions.safetensors",
-    )));
-    assert!(e.contains("overwrite an input"), "{e}");
+    // (geometry, predictions, output, what the message must say)
+    let cases: [(&str, &str, &str, &[&str]); 4] = [
+        (
+            "nope.safetensors",
+            "predictions.safetensors",
+            "c.safetensors",
+            &["nope.safetensors", "no such"],
+        ),
+        (
+            "junk.safetensors",
+            "predictions.safetensors",
+            "c.safetensors",
+            &["junk.safetensors", "not a safetensors file"],
+        ),
+        // A geometry file given as predictions.
+        (
+            "geometry.safetensors",
+            "geometry.safetensors",
+            "c.safetensors",
+            &["geometry.safetensors", "holds none of the tensors"],
+        ),
+        // Output over an input.
+        (
+            "geometry.safetensors",
+            "predictions.safetensors",
+            "predictions.safetensors",
+            &["overwrite an input"],
+        ),
+    ];
+    for (geometry, predictions, out, needles) in cases {
+        let e = err(&strs(&consensus(d, geometry, predictions, out)));
+        for n in needles {
+            assert!(e.contains(n), "{geometry} {predictions} {out}: {e}");
+        }
+    }
     // Predictions of the same view names made from images of another size.
     let other = d.join("other");
     ok(&[

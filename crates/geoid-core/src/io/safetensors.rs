@@ -489,7 +489,7 @@ impl<'a> SafetensorsWriter<'a> {
             offset += len;
         }
         let mut header = serde_json::to_vec(&Value::Object(header)).expect("JSON of strings");
-        while header.len() % 8 != 0 {
+        while !header.len().is_multiple_of(8) {
             header.push(b' ');
         }
         write_atomic(path, |w| {
