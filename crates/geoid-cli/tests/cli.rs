@@ -200,7 +200,7 @@ fn bad_inputs_name_the_file_and_the_problem() {
     let p = |n: &str| d.join(n).to_str().unwrap().to_string();
     std::fs::write(d.join("junk.safetensors"), b"junk").unwrap();
     // (geometry, predictions, output, what the message must say)
-    let cases: [(&str, &str, &str, &[&str]); 4] = [
+    let cases: [(&str, &str, &str, &[&str]); 5] = [
         (
             "nope.safetensors",
             "predictions.safetensors",
@@ -226,6 +226,13 @@ fn bad_inputs_name_the_file_and_the_problem() {
             "predictions.safetensors",
             "predictions.safetensors",
             &["overwrite an input"],
+        ),
+        // The summary (OUT with .json) would overwrite the output itself.
+        (
+            "geometry.safetensors",
+            "predictions.safetensors",
+            "c.json",
+            &["must not end in `.json`"],
         ),
     ];
     for (geometry, predictions, out, needles) in cases {
@@ -261,6 +268,20 @@ fn bad_inputs_name_the_file_and_the_problem() {
         &p("c.safetensors"),
     ]);
     assert!(e.contains("img_000") && e.contains("image"), "{e}");
+    // eval's --json over an input.
+    ok(&strs(&consensus(
+        d,
+        "geometry.safetensors",
+        "predictions.safetensors",
+        "c.safetensors",
+    )));
+    let e = err(&strs(&eval(
+        d,
+        "c.safetensors",
+        "predictions.safetensors",
+        "predictions.safetensors",
+    )));
+    assert!(e.contains("overwrite an input"), "{e}");
 }
 
 #[test]

@@ -94,12 +94,18 @@ impl Camera {
         ]
     }
 
-    /// Whether every entry is finite and the focal lengths are positive.
+    /// Whether every entry is finite, the focal lengths are positive and K's last row is
+    /// `[0, 0, 1]` (the projection reads depth from it).
     pub fn is_valid(&self) -> bool {
+        let k = &self.intrinsic;
         self.extrinsic.iter().flatten().all(|x| x.is_finite())
-            && self.intrinsic.iter().flatten().all(|x| x.is_finite())
-            && self.intrinsic[0][0] > 0.0
-            && self.intrinsic[1][1] > 0.0
+            && k.iter().flatten().all(|x| x.is_finite())
+            && k[0][0] > 0.0
+            && k[1][1] > 0.0
+            && k[1][0].abs() < 1e-9
+            && k[2][0].abs() < 1e-9
+            && k[2][1].abs() < 1e-9
+            && (k[2][2] - 1.0).abs() < 1e-6
     }
 
     /// Camera centre in world coordinates.

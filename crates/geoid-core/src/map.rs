@@ -45,11 +45,6 @@ impl Map {
     pub fn read(&self, tap: &Tap, out: &mut [f32]) {
         read_interleaved(&self.data, self.channels, tap, out);
     }
-
-    /// The pixel that `(u, v)` rounds to, if it lies on the grid.
-    pub fn nearest_index(&self, u: f64, v: f64) -> Option<usize> {
-        round_to_pixel(self.width, self.height, u, v)
-    }
 }
 
 /// The four pixels and weights of a bilinear read at one point of a `width x height` grid.
@@ -139,19 +134,18 @@ mod tests {
 
     #[test]
     fn nearest_rounds_and_rejects_off_grid() {
-        let m = Map::filled(4, 3, 1, 0.0);
-        assert_eq!(m.nearest_index(2.4, 1.6), Some(2 * 4 + 2));
-        assert_eq!(m.nearest_index(-0.4, 0.0), Some(0));
-        assert_eq!(m.nearest_index(-0.6, 0.0), None);
-        assert_eq!(m.nearest_index(3.4, 2.4), Some(11));
-        assert_eq!(m.nearest_index(3.6, 0.0), None);
+        assert_eq!(round_to_pixel(4, 3, 2.4, 1.6), Some(2 * 4 + 2));
+        assert_eq!(round_to_pixel(4, 3, -0.4, 0.0), Some(0));
+        assert_eq!(round_to_pixel(4, 3, -0.6, 0.0), None);
+        assert_eq!(round_to_pixel(4, 3, 3.4, 2.4), Some(11));
+        assert_eq!(round_to_pixel(4, 3, 3.6, 0.0), None);
         // Halves round away from zero, as f64::round does.
-        assert_eq!(m.nearest_index(2.5, 0.5), Some(4 + 3));
-        assert_eq!(m.nearest_index(-0.5, 0.0), None);
-        assert_eq!(m.nearest_index(3.499, 2.499), Some(11));
+        assert_eq!(round_to_pixel(4, 3, 2.5, 0.5), Some(4 + 3));
+        assert_eq!(round_to_pixel(4, 3, -0.5, 0.0), None);
+        assert_eq!(round_to_pixel(4, 3, 3.499, 2.499), Some(11));
         for &(u, v) in &[(0.3f64, 0.7f64), (1.5, 1.49), (2.51, 0.0), (-0.49, 2.2)] {
             let want = v.round() as usize * 4 + u.round() as usize;
-            assert_eq!(m.nearest_index(u, v), Some(want), "({u}, {v})");
+            assert_eq!(round_to_pixel(4, 3, u, v), Some(want), "({u}, {v})");
         }
     }
 }

@@ -299,3 +299,60 @@ fn eval_scores_predictions_at_any_resolution() {
         .to_string();
     assert!(err.contains("2 views"), "{err}");
 }
+
+#[test]
+fn cropped_prediction_grids_and_holes_are_not_read_as_values() {
+    let scene = small(4);
+    let mut p = scene.predictions.clone();
+    // Keep the left half of every prediction map (a crop: same scale, half the columns) and
+    // punch a NaN hole into view 0's albedo.
+    let (w, h) = p.size_of(0).unwrap();
+    let half = w / 2;
+    for list in p.maps.iter_mut().flatten() {
+        for m in list.iter_mut() {
+            let c = m.channels;
+            let mut data = Vec::with_capacity(half * h * c);
+            for y in 0..h {
+                data.extend_from_slice(&m.data[(y * w) * c..(y * w + half) * c]);
+            }
+            *m = geoid_core::map::Map {
+                width: half,
+                height: h,
+                channels: c,
+                data,
+            };
+        }
+    }
+    for y in 10..30 {
+        for x in 5..25 {
+            for k in 0..3 {
+                p.maps[0].as_mut().unwrap()[0].data[(y * half + x) * 3 + k] = f32::NAN;
+            }
+        }
+    }
+    let c = consensus::run(scene.geometry.clone(), &p, &ConsensusConfig::default()).unwrap();
+    for t in &c.targets {
+        for l in &t.views {
+            assert!(
+                l.pixel.iter().all(|&[u, _]| u >= 0.0 && u < half as f32),
+                "a target off the crop"
+            );
+            assert!(l.value.iter().chain(&l.weight).all(|x| x.is_finite()));
+        }
+    }
+    // Fewer targets than with the whole maps, but some.
+    let full = consensus::run(
+        scene.geometry.clone(),
+        &scene.predictions,
+        &ConsensusConfig::default(),
+    )
+    .unwrap();
+    let (a, b) = (
+        c.targets_of(Modality::Albedo).unwrap().total(),
+        full.targets_of(Modality::Albedo).unwrap().total(),
+    );
+    assert!(a > 0 && a < b, "{a} vs {b}");
+    let score = consistency(&c, &p, VoxelSet::Heldout).unwrap();
+    assert!(score.modalities["albedo"].mad.is_finite());
+    assert!(score.modalities["albedo"].voxels_scored <= score.voxels_scored);
+}

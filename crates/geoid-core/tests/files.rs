@@ -169,3 +169,14 @@ fn a_projected_point_maps_between_518_and_512_or_768_grids_within_1e3_px() {
         }
     }
 }
+
+#[test]
+fn an_intrinsic_matrix_with_another_last_row_is_refused() {
+    let mut scene = small();
+    scene.geometry.cameras[1].intrinsic[2] = [0.0, 0.0, 2.0];
+    let err = scene.geometry.validate().unwrap_err().to_string();
+    assert!(
+        err.contains("img_001") && err.contains("[0, 0, 1]"),
+        "{err}"
+    );
+}

@@ -13,9 +13,9 @@ use crate::progress::spinner;
 
 /// Voxel consensus (eq. 1), visibility (eq. 2) and per-view guidance targets.
 ///
-/// Writes OUT (safetensors: voxels, consensus and sigma per modality, every visible
-/// voxel-view pair, targets per view and modality) and OUT with `.json` (counts, voxel size,
-/// seconds per stage). Defaults are the paper's (section 3.5).
+/// Writes OUT (safetensors: voxels, consensus and sigma per modality, targets per view and
+/// modality, and the depth maps and cameras that visibility needs) and OUT with `.json`
+/// (counts, voxel size, seconds per stage). Defaults are the paper's (section 3.5).
 #[derive(clap::Args)]
 pub struct Args {
     /// Geometry: geometry.safetensors, a VGGT predictions.npz, or a COLMAP model folder.
@@ -104,6 +104,14 @@ impl Settings {
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     check_output(&args.out, &[&args.geometry, &args.predictions])?;
+    let summary = file::summary_path(&args.out);
+    if summary == args.out {
+        anyhow::bail!(
+            "{}: the summary goes next to the output with `.json`, so the output must not end in `.json`; use e.g. consensus.safetensors",
+            args.out.display()
+        );
+    }
+    check_output(&summary, &[&args.geometry, &args.predictions])?;
     let config = args.settings.config();
     let pb = spinner("reading geometry and predictions");
     let t = Instant::now();

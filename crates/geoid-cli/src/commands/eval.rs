@@ -9,7 +9,7 @@ use geoid_core::evaluation::consistency::{consistency, ConsistencyReport, VoxelS
 use geoid_core::evaluation::quality::{quality, Quality};
 use serde::Serialize;
 
-use crate::inputs::{read_predictions, write_json};
+use crate::inputs::{check_output, read_predictions, write_json};
 
 /// Cross-view consistency (MAD, lower is better) of per-view predictions on a consensus file's
 /// voxels, as the paper scores every method: for each voxel, the views where it is visible,
@@ -47,6 +47,11 @@ struct Report {
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
+    if let Some(json) = &args.json {
+        let mut inputs = vec![args.consensus.as_path(), args.predictions.as_path()];
+        inputs.extend(args.gt.as_deref());
+        check_output(json, &inputs)?;
+    }
     let c = file::read(&args.consensus)?;
     let p = read_predictions(&args.predictions)?.matched_to(&c.views, &args.predictions)?;
     let consistency = consistency(&c, &p, args.voxels)

@@ -9,10 +9,10 @@ use std::path::Path;
 use crate::camera::Camera;
 use crate::consensus::visibility::VisibilityMaps;
 use crate::consensus::{
-    Consensus, ConsensusConfig, ModalityConsensus, Summary, TargetList, Targets,
+    check_config, Consensus, ConsensusConfig, ModalityConsensus, Summary, TargetList, Targets,
 };
 use crate::error::{Error, Result};
-use crate::io::safetensors::{SafetensorsFile, SafetensorsWriter, TensorData};
+use crate::io::safetensors::{check_shape, SafetensorsFile, SafetensorsWriter, TensorData};
 use crate::io::views::{parse_view_list, views_json, VIEWS_KEY};
 use crate::predictions::Modality;
 
@@ -167,10 +167,18 @@ pub fn read(path: &Path) -> Result<Consensus> {
     let s = views.len();
     let (shape, index) = f.read_i64("voxel_index")?;
     let n = shape.first().copied().unwrap_or(0);
+    check_shape(path, "voxel_index", &shape, &[Some(n), Some(3)])?;
     let voxel_index: Vec<[i32; 3]> = index
         .chunks_exact(3)
-        .map(|c| [c[0] as i32, c[1] as i32, c[2] as i32])
-        .collect();
+        .map(|c| {
+            let i = |x: i64| {
+                i32::try_from(x).map_err(|_| {
+                    Error::format(path, "tensor `voxel_index` holds an index beyond i32")
+                })
+            };
+            Ok([i(c[0])?, i(c[1])?, i(c[2])?])
+        })
+        .collect::<Result<_>>()?;
     let n_views = u32s(path, "voxel_views", f.read_i64("voxel_views")?.1)?;
     let n_points = u32s(path, "voxel_points", f.read_i64("voxel_points")?.1)?;
     let heldout: Vec<bool> = f
@@ -213,7 +221,14 @@ pub fn read(path: &Path) -> Result<Consensus> {
     let voxel_size: f64 = f
         .metadata("voxel_size")
         .and_then(|s| s.parse().ok())
-        .ok_or_else(|| Error::format(path, "has no valid `voxel_size` metadata"))?;
+        .filter(|v: &f64| v.is_finite() && *v > 0.0)
+        .ok_or_else(|| {
+            Error::format(
+                path,
+                "has no valid `voxel_size` metadata (a positive number)",
+            )
+        })?;
+    check_config(&config).map_err(|e| Error::format(path, format!("metadata `config`: {e}")))?;
     let mut modalities = Vec::new();
     let mut targets = Vec::new();
     for m in Modality::ALL {

@@ -281,15 +281,15 @@ impl Consensus {
         centre_of(self.voxel_index[v], self.voxel_size)
     }
 
-    /// The consensus of a modality, if computed.
-    pub fn modality(&self, m: Modality) -> Option<&ModalityConsensus> {
-        self.modalities.iter().find(|c| c.modality == m)
-    }
-
     /// The targets of a modality, if computed.
     pub fn targets_of(&self, m: Modality) -> Option<&Targets> {
         self.targets.iter().find(|t| t.modality == m)
     }
+}
+
+/// Whether grid point `(u, v)` lies on a `width x height` grid (within its outer pixel edges).
+pub fn on_grid(width: usize, height: usize, u: f64, v: f64) -> bool {
+    u > -0.5 && v > -0.5 && u < width as f64 - 0.5 && v < height as f64 - 0.5
 }
 
 /// Centre of the voxel with integer index `index` and side `size`.
@@ -297,8 +297,12 @@ pub fn centre_of(index: [i32; 3], size: f64) -> [f64; 3] {
     index.map(|i| (i as f64 + 0.5) * size)
 }
 
-fn check_config(c: &ConsensusConfig) -> Result<()> {
+/// Checks every setting, for a run and for a consensus file read back.
+pub fn check_config(c: &ConsensusConfig) -> Result<()> {
     let bad = |what: &str| Err(Error::input(what.to_string()));
+    if !c.tau_c.is_finite() {
+        return bad("--tau-c must be a finite number");
+    }
     if !(c.alpha.is_finite() && c.alpha > 0.0) {
         return bad("--alpha must be a positive number");
     }
@@ -629,9 +633,9 @@ fn nn_queries(views: &[ViewGrid], obs: &Observations, config: &ConsensusConfig) 
         .collect()
 }
 
-/// Per-thread buffers of [`voxel_consensus`]: sampled values, (value, weight) pairs, one channel,
-/// MAD scratch.
-type Scratch = (Vec<f32>, Vec<(f32, f32)>, Vec<f32>, Vec<f32>);
+/// Per-thread buffers of [`voxel_consensus`]: sampled values, observation weights, (value,
+/// weight) pairs, one channel, MAD scratch.
+type Scratch = (Vec<f32>, Vec<f32>, Vec<(f32, f32)>, Vec<f32>, Vec<f32>);
 
 /// Eq. 1 for every modality at once: weighted median and scaled MAD per channel over each
 /// voxel's observations, the initial prediction read bilinearly at each observation's pixel
@@ -663,11 +667,12 @@ fn voxel_consensus(
         .zip(sigma.par_chunks_mut(total))
         .enumerate()
         .for_each_init(
-            || (Vec::new(), Vec::new(), Vec::new(), Vec::new()),
-            |(vals, pairs, col, scratch): &mut Scratch, (v, (value, sigma))| {
+            || (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()),
+            |(vals, weights, pairs, col, scratch): &mut Scratch, (v, (value, sigma))| {
                 let members = vox.members_of(v);
                 let nv = vox.n_views[v];
                 vals.clear();
+                weights.clear();
                 let mut buf = [0f32; 3];
                 for &j in members {
                     let j = j as usize;
@@ -676,19 +681,27 @@ fn voxel_consensus(
                     let (u, vv) =
                         to_pred[view].apply((px % geo_width) as f64, (px / geo_width) as f64);
                     let first = &maps[0][view];
+                    // A prediction grid may be a crop: what lies off it has no prediction.
+                    if !on_grid(first.width, first.height, u, vv) {
+                        continue;
+                    }
                     let tap = Tap::new(first.width, first.height, u, vv);
                     for (k, m) in maps.iter().enumerate() {
                         m[view].read(&tap, &mut buf);
                         vals.extend_from_slice(&buf[..chans[k]]);
                     }
+                    weights.push(observation_weight(obs.conf[j], nv));
                 }
                 for ch in 0..total {
                     pairs.clear();
                     col.clear();
-                    for (k, &j) in members.iter().enumerate() {
+                    // Non-finite samples (holes in a prediction) are not observations.
+                    for (k, &w) in weights.iter().enumerate() {
                         let y = vals[k * total + ch];
-                        pairs.push((y, observation_weight(obs.conf[j as usize], nv)));
-                        col.push(y);
+                        if y.is_finite() {
+                            pairs.push((y, w));
+                            col.push(y);
+                        }
                     }
                     let s = weighted_median(pairs).unwrap_or(f32::NAN);
                     value[ch] = s;
@@ -925,13 +938,13 @@ fn view_targets(
             continue;
         }
         let (pu, pv) = to_pred.apply(u, vv);
+        // A prediction grid may be a crop: a voxel seen off it has no prediction to guide.
+        if !on_grid(pw, ph, pu, pv) {
+            continue;
+        }
         crate::map::read_interleaved(stack, ct, &Tap::new(pw, ph, pu, pv), &mut buf);
-        // The merge pixel; a projection within half a pixel outside the grid joins the edge.
-        let px = {
-            let x = (pu + 0.5).clamp(0.0, (pw - 1) as f64) as usize;
-            let y = (pv + 0.5).clamp(0.0, (ph - 1) as f64) as usize;
-            y * pw + x
-        };
+        // The merge pixel: the one the projection rounds to.
+        let px = (pv + 0.5) as usize * pw + (pu + 0.5) as usize;
         let rec = &records[v * r..(v + 1) * r];
         for (k, ot) in out.iter_mut().enumerate() {
             let c = layout.chans[k];

@@ -12,9 +12,9 @@ pub const SIGMA_FLOOR: f64 = 0.01;
 pub enum TargetForm {
     /// One target per prediction pixel: the visible voxels whose projections round to that pixel
     /// merged into one target at the pixel centre, with the weighted mean value and the summed
-    /// weight. Since every value lies in `[0, 1]`, |residual| <= 1 = delta_H and the Huber loss is
-    /// exactly quadratic, so the merged target gives the same loss as its voxels up to where
-    /// inside the pixel they land. Keeps the target count at most the pixel count: with many
+    /// weight. The models' outputs lie in `[0, 1]`, so |residual| <= 1 = delta_H and the Huber
+    /// loss is exactly quadratic there: the merged target gives the same loss as its voxels up to
+    /// where inside the pixel they land (for values outside `[0, 1]` it is the quadratic part). Keeps the target count at most the pixel count: with many
     /// views voxels shrink below a pixel and the literal form grows with views squared.
     Pixel,
     /// The literal reading: one target per visible voxel at its sub-pixel projection.
@@ -49,13 +49,13 @@ pub fn outlier_band(sigma: f32, k: f64, floor: f64) -> f32 {
 }
 
 /// Whether a view's own value leaves the band (per channel, from [`outlier_band`]) around the
-/// consensus in any channel.
+/// consensus in any channel. A non-finite value (a hole in the prediction) is an outlier.
 pub fn is_outlier(value: &[f32], consensus: &[f32], band: &[f32]) -> bool {
     value
         .iter()
         .zip(consensus)
         .zip(band)
-        .any(|((&y, &s), &b)| (y - s).abs() > b)
+        .any(|((&y, &s), &b)| !y.is_finite() || (y - s).abs() > b)
 }
 
 /// Target weight `ln(1 + |V(v)|) / max(mean sigma, floor)`.
@@ -89,5 +89,6 @@ mod tests {
         let band = [0.2, 0.2, 0.0].map(|s| outlier_band(s, 3.0, 0.01));
         assert!(is_outlier(&[0.5, 0.5, 0.54], &[0.5, 0.5, 0.5], &band));
         assert!(!is_outlier(&[0.5, 0.5, 0.52], &[0.5, 0.5, 0.5], &band));
+        assert!(is_outlier(&[0.5, f32::NAN, 0.5], &[0.5, 0.5, 0.5], &band));
     }
 }

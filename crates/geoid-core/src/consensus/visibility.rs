@@ -3,7 +3,6 @@
 //! view's depth map within a relative tolerance.
 
 use crate::camera::Camera;
-use crate::geometry::Geometry;
 use crate::grid::ViewGrid;
 use crate::map::round_to_pixel;
 
@@ -102,17 +101,6 @@ pub struct VisibilityMaps {
 }
 
 impl VisibilityMaps {
-    /// The parts of a geometry that eq. 2 reads.
-    pub fn from_geometry(g: &Geometry) -> Self {
-        VisibilityMaps {
-            grids: g.views.clone(),
-            width: g.width,
-            height: g.height,
-            depth: g.depth.clone(),
-            cameras: g.cameras.clone(),
-        }
-    }
-
     /// Number of views.
     pub fn len(&self) -> usize {
         self.cameras.len()

@@ -43,8 +43,6 @@ impl Observations {
 /// Voxels that passed the `n_min` test, in Morton order of their index.
 #[derive(Clone, Debug, Default)]
 pub struct Voxels {
-    /// Side length delta.
-    pub size: f64,
     /// Integer index per axis.
     pub index: Vec<[i32; 3]>,
     /// Distinct views |V(v)| per voxel.
@@ -73,11 +71,6 @@ impl Voxels {
     /// Observations of voxel `v`.
     pub fn members_of(&self, v: usize) -> &[u32] {
         &self.members[self.starts[v] as usize..self.starts[v + 1] as usize]
-    }
-
-    /// World position of voxel `v`'s centre.
-    pub fn centre(&self, v: usize) -> [f64; 3] {
-        self.index[v].map(|i| (i as f64 + 0.5) * self.size)
     }
 }
 
@@ -158,7 +151,6 @@ pub fn voxelize(obs: &Observations, size: f64, n_min: usize) -> Voxels {
         starts.push(starts[starts.len() - 1] + (bounds[g + 1] - bounds[g]) as u32);
     }
     Voxels {
-        size,
         index: keep
             .par_iter()
             .map(|&g| unpack(pairs[bounds[g]].0))
@@ -251,7 +243,6 @@ mod tests {
         let mut m: Vec<u32> = v.members_of(1).to_vec();
         m.sort();
         assert_eq!(m, vec![0, 1, 2]);
-        assert_eq!(v.centre(0), [-0.5, 0.5, 0.5]);
     }
 
     #[test]

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::consensus::robust::mad;
-use crate::consensus::Consensus;
+use crate::consensus::{on_grid, Consensus};
 use crate::error::{Error, Result};
 use crate::predictions::{Modality, Predictions};
 
@@ -45,6 +45,9 @@ pub struct ModalityScore {
     pub mad_std: f64,
     /// Median C_v.
     pub mad_median: f64,
+    /// Voxels scored for this modality: those with finite values in at least two views (holes
+    /// in a prediction are not values).
+    pub voxels_scored: usize,
 }
 
 /// Consistency of a set of predictions.
@@ -58,7 +61,7 @@ pub struct ConsistencyReport {
     pub voxels_skipped: usize,
     /// Mean number of views per scored voxel.
     pub mean_views_per_scored_voxel: f64,
-    /// Per modality present in both the predictions and the consensus file.
+    /// Per modality present in the predictions.
     #[serde(flatten)]
     pub modalities: BTreeMap<String, ModalityScore>,
 }
@@ -89,8 +92,9 @@ pub fn consistency(
     let eps = consensus.config.eps;
     let vis = &consensus.visibility;
     let views: Vec<_> = (0..s).map(|i| vis.view(i)).collect();
-    // Per candidate voxel: its visible views' count and C_v per modality (None when < 2 views).
-    let per_voxel: Vec<(usize, Option<Vec<f64>>)> = candidates
+    // Per candidate voxel: its visible views' count and C_v per modality (None when < 2 views;
+    // a modality's entry None when some channel has fewer than 2 finite values).
+    let per_voxel: Vec<(usize, Option<Vec<Option<f64>>>)> = candidates
         .par_iter()
         .map_init(
             || (Vec::new(), Vec::new(), Vec::new()),
@@ -103,9 +107,14 @@ pub fn consistency(
                     let Some((u, vv)) = dv.visible(centre, eps) else {
                         continue;
                     };
-                    seen += 1;
                     let (iu, iv) = dv.grid.to_image(u, vv);
                     let (pu, pv) = predictions.views[i].from_image(iu, iv);
+                    let first = &maps[0][i];
+                    // A prediction grid may be a crop: off it, the view has no value here.
+                    if !on_grid(first.width, first.height, pu, pv) {
+                        continue;
+                    }
+                    seen += 1;
                     for (k, m) in maps.iter().enumerate() {
                         m[i].bilinear(pu, pv, &mut buf);
                         vals.extend_from_slice(&buf[..chans[k]]);
@@ -117,20 +126,27 @@ pub fn consistency(
                 let mut scores = Vec::with_capacity(present.len());
                 let mut first = 0;
                 for &c in &chans {
-                    let mut sum = 0.0;
+                    let mut sum = Some(0.0);
                     for ch in first..first + c {
                         col.clear();
-                        col.extend(vals.chunks_exact(total).map(|row| row[ch]));
-                        sum += mad(col, scratch).unwrap_or(0.0) as f64;
+                        col.extend(
+                            vals.chunks_exact(total)
+                                .map(|row| row[ch])
+                                .filter(|y| y.is_finite()),
+                        );
+                        sum = match (sum, col.len() >= 2) {
+                            (Some(acc), true) => mad(col, scratch).map(|m| acc + m as f64),
+                            _ => None,
+                        };
                     }
-                    scores.push(sum / c as f64);
+                    scores.push(sum.map(|s| s / c as f64));
                     first += c;
                 }
                 (seen, Some(scores))
             },
         )
         .collect();
-    let scored: Vec<(usize, &Vec<f64>)> = per_voxel
+    let scored: Vec<(usize, &Vec<Option<f64>>)> = per_voxel
         .iter()
         .filter_map(|(n, s)| s.as_ref().map(|s| (*n, s)))
         .collect();
@@ -146,10 +162,15 @@ pub fn consistency(
         modalities: BTreeMap::new(),
     };
     if scored.is_empty() {
+        tracing::warn!("no {set:?} voxel is visible in two or more views: nothing to score");
         return Ok(report);
     }
     for (k, m) in present.iter().enumerate() {
-        let per: Vec<f64> = scored.iter().map(|(_, s)| s[k]).collect();
+        let per: Vec<f64> = scored.iter().filter_map(|(_, s)| s[k]).collect();
+        if per.is_empty() {
+            tracing::warn!("{}: no voxel has finite values in two views", m.name());
+            continue;
+        }
         let n = per.len() as f64;
         let mean = per.iter().sum::<f64>() / n;
         let var = per.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
@@ -161,6 +182,7 @@ pub fn consistency(
                 mad: mean,
                 mad_std: var.sqrt(),
                 mad_median: median,
+                voxels_scored: per.len(),
             },
         );
     }

@@ -43,12 +43,6 @@ impl Geometry {
         self.width * self.height
     }
 
-    /// Depth map of one view, `[H, W]`.
-    pub fn depth_of(&self, view: usize) -> &[f32] {
-        let n = self.pixels_per_view();
-        &self.depth[view * n..(view + 1) * n]
-    }
-
     /// Builds geometry from per-view depth maps by unprojecting every pixel with its camera;
     /// pixels with no valid depth (<= 0 or not finite) get NaN points, which consensus drops.
     pub fn from_depth(
@@ -109,7 +103,7 @@ impl Geometry {
         check("extrinsic/intrinsic", self.cameras.len(), s)?;
         if let Some(i) = self.cameras.iter().position(|c| !c.is_valid()) {
             return Err(Error::input(format!(
-                "geometry: camera of view `{}` has non-finite entries or a focal length <= 0",
+                "geometry: camera of view `{}` has non-finite entries, a focal length <= 0, or an intrinsic matrix whose lower rows are not [0, fy, cy], [0, 0, 1]",
                 self.views[i].name
             )));
         }

@@ -106,8 +106,16 @@ impl SafetensorsFile {
                 .ok_or_else(|| bad("data_offsets is not [begin, end]"))?;
             let size =
                 dtype_size(&dtype).ok_or_else(|| bad(&format!("unsupported dtype {dtype}")))?;
-            let count: usize = shape.iter().product();
-            if offs.1 < offs.0 || offs.1 > data_len || (offs.1 - offs.0) as usize != count * size {
+            // Checked: a corrupt header must not overflow into a size that happens to match.
+            let bytes = shape
+                .iter()
+                .try_fold(size, |acc, &d| acc.checked_mul(d))
+                .ok_or_else(|| bad("shape is too large"))?;
+            // A zero-sized dimension beside absurd others would still ask for absurd buffers.
+            if shape.iter().any(|&d| d as u64 > data_len.max(1) * 8) {
+                return Err(bad("shape is larger than the file could hold"));
+            }
+            if offs.1 < offs.0 || offs.1 > data_len || (offs.1 - offs.0) as usize != bytes {
                 return Err(bad(
                     "data_offsets do not match its shape or lie outside the file",
                 ));
