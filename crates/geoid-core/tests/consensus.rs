@@ -209,6 +209,23 @@ fn pixel_targets_merge_the_voxel_targets() {
         consensus::run(scene.geometry.clone(), &scene.predictions, &config).unwrap()
     };
     let (px, vx) = (run(TargetForm::Pixel), run(TargetForm::Voxel));
+    // Every visible pair is accounted for: held out, off the grid, an outlier, or a target.
+    for c in [&px, &vx] {
+        let s = &c.summary;
+        for m in ["albedo", "roughness", "metallic"] {
+            let t = &s.targets[m];
+            assert_eq!(
+                s.heldout_visible_pairs + s.off_grid_pairs + t.outliers + t.voxel_targets,
+                s.visible_pairs,
+                "{m}"
+            );
+        }
+        assert!(s.heldout_visible_pairs > 0);
+    }
+    assert_eq!(
+        vx.summary.targets["albedo"].voxel_targets,
+        vx.targets_of(Modality::Albedo).unwrap().total()
+    );
     for m in Modality::ALL {
         let (tp, tv) = (px.targets_of(m).unwrap(), vx.targets_of(m).unwrap());
         let c = m.channels();
@@ -355,4 +372,22 @@ fn cropped_prediction_grids_and_holes_are_not_read_as_values() {
     let score = consistency(&c, &p, VoxelSet::Heldout).unwrap();
     assert!(score.modalities["albedo"].mad.is_finite());
     assert!(score.modalities["albedo"].voxels_scored <= score.voxels_scored);
+}
+
+#[test]
+fn heldout_voxels_never_become_targets() {
+    let scene = small(3);
+    let config = ConsensusConfig {
+        holdout: 0.999_999,
+        targets: consensus::targets::TargetForm::Voxel,
+        ..Default::default()
+    };
+    let c = consensus::run(scene.geometry.clone(), &scene.predictions, &config).unwrap();
+    // round(0.999999 N) = N for N < 500000: every voxel is held out.
+    assert_eq!(c.summary.heldout_voxels, c.len());
+    assert!(c.summary.heldout_visible_pairs > 0);
+    assert_eq!(c.summary.heldout_visible_pairs, c.summary.visible_pairs);
+    for t in &c.targets {
+        assert_eq!(t.total(), 0);
+    }
 }

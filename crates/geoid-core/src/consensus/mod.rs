@@ -228,6 +228,8 @@ pub struct Summary {
     pub visible_pairs: usize,
     /// Of those, pairs of held-out voxels.
     pub heldout_visible_pairs: usize,
+    /// Of those, pairs whose projection misses the view's prediction grid (a cropped grid).
+    pub off_grid_pairs: usize,
     /// Target form.
     pub target_form: Option<TargetForm>,
     /// Targets per modality.
@@ -750,15 +752,16 @@ fn build_targets(
 ) -> Vec<Targets> {
     let layout = Layout::new(mcs);
     let records = voxel_records(cells, mcs, &layout, config);
-    let per_view: Vec<(usize, usize, Vec<ViewTargets>)> = (0..vis.len())
+    let per_view: Vec<(ViewCounts, Vec<ViewTargets>)> = (0..vis.len())
         .into_par_iter()
         .map_init(Scratchpad::default, |pad, i| {
             view_targets(i, vis, p, cells, mcs, &layout, &records, config, pad)
         })
         .collect();
     drop(records);
-    summary.visible_pairs = per_view.iter().map(|t| t.0).sum();
-    summary.heldout_visible_pairs = per_view.iter().map(|t| t.1).sum();
+    summary.visible_pairs = per_view.iter().map(|t| t.0.visible).sum();
+    summary.heldout_visible_pairs = per_view.iter().map(|t| t.0.heldout).sum();
+    summary.off_grid_pairs = per_view.iter().map(|t| t.0.off_grid).sum();
     let mut out: Vec<Targets> = mcs
         .iter()
         .map(|mc| Targets {
@@ -767,7 +770,7 @@ fn build_targets(
         })
         .collect();
     let mut counts: Vec<TargetCounts> = mcs.iter().map(|_| TargetCounts::default()).collect();
-    for (i, (_, _, parts)) in per_view.into_iter().enumerate() {
+    for (i, (_, parts)) in per_view.into_iter().enumerate() {
         for (k, vt) in parts.into_iter().enumerate() {
             counts[k]
                 .per_view
@@ -883,7 +886,15 @@ struct Scratchpad {
     sums: Vec<f32>,
 }
 
-/// The targets of view `i`: (visible pairs, held-out visible pairs, per-modality targets).
+/// Visible pairs of one view, and how many of them cannot be targets.
+#[derive(Default)]
+struct ViewCounts {
+    visible: usize,
+    heldout: usize,
+    off_grid: usize,
+}
+
+/// The targets of view `i`, per modality, with the view's pair counts.
 #[allow(clippy::too_many_arguments)]
 fn view_targets(
     i: usize,
@@ -895,7 +906,7 @@ fn view_targets(
     records: &[f32],
     config: &ConsensusConfig,
     pad: &mut Scratchpad,
-) -> (usize, usize, Vec<ViewTargets>) {
+) -> (ViewCounts, Vec<ViewTargets>) {
     let dv = vis.view(i);
     let grid = &p.views[i];
     let maps: Vec<&crate::map::Map> = mcs
@@ -925,21 +936,22 @@ fn view_targets(
         sums.resize(pw * ph * sw, 0.0);
     }
     let mut out: Vec<ViewTargets> = mcs.iter().map(|_| ViewTargets::default()).collect();
-    let (mut visible, mut heldout_visible) = (0, 0);
+    let mut counts = ViewCounts::default();
     let r = layout.record();
     let mut buf = [0f32; 5];
     for v in 0..cells.index.len() {
         let Some((u, vv)) = dv.visible(centre_of(cells.index[v], cells.size), config.eps) else {
             continue;
         };
-        visible += 1;
+        counts.visible += 1;
         if cells.heldout[v] {
-            heldout_visible += 1;
+            counts.heldout += 1;
             continue;
         }
         let (pu, pv) = to_pred.apply(u, vv);
         // A prediction grid may be a crop: a voxel seen off it has no prediction to guide.
         if !on_grid(pw, ph, pu, pv) {
+            counts.off_grid += 1;
             continue;
         }
         crate::map::read_interleaved(stack, ct, &Tap::new(pw, ph, pu, pv), &mut buf);
@@ -1005,5 +1017,5 @@ fn view_targets(
             }
         }
     }
-    (visible, heldout_visible, out)
+    (counts, out)
 }
