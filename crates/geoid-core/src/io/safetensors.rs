@@ -545,6 +545,55 @@ mod tests {
         assert!(err.contains("has no tensor `missing`"), "{err}");
     }
 
+    /// Files must open in every other safetensors reader, and theirs in ours: checked both ways
+    /// against the reference implementation's crate.
+    #[test]
+    fn compatible_with_the_reference_implementation() {
+        use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+        let dir = tempfile::tempdir().unwrap();
+        // Ours -> theirs, with a U8 tensor first so that later offsets are not 4-aligned.
+        let p = dir.path().join("ours.safetensors");
+        let a = [1.5f32, -2.0, 3.25];
+        let b = [7i32, -9];
+        let mut w = SafetensorsWriter::new();
+        w.add("a_bytes", &[3], TensorData::U8(&[1, 2, 3]));
+        w.add("b_floats", &[3], TensorData::F32(&a));
+        w.add("c_ints", &[1, 2], TensorData::I32(&b));
+        w.metadata("views", "[]".into());
+        w.write(&p).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let t = st.tensor("b_floats").unwrap();
+        assert_eq!((t.dtype(), t.shape()), (Dtype::F32, &[3usize][..]));
+        let got: Vec<f32> = t
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        assert_eq!(got, a);
+        assert_eq!(st.tensor("c_ints").unwrap().shape(), &[1, 2]);
+        let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
+        assert_eq!(meta.metadata().as_ref().unwrap()["views"], "[]");
+        // Theirs -> ours.
+        let half: Vec<u8> = [0x3c00u16, 0xc000]
+            .iter()
+            .flat_map(|h| h.to_le_bytes())
+            .collect();
+        let floats: Vec<u8> = a.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let data = vec![
+            ("h", TensorView::new(Dtype::F16, vec![2], &half).unwrap()),
+            (
+                "f",
+                TensorView::new(Dtype::F32, vec![3, 1], &floats).unwrap(),
+            ),
+        ];
+        let theirs = dir.path().join("theirs.safetensors");
+        std::fs::write(&theirs, safetensors::tensor::serialize(data, None).unwrap()).unwrap();
+        let mut f = SafetensorsFile::open(&theirs).unwrap();
+        assert_eq!(f.read_f32("h").unwrap(), (vec![2], vec![1.0, -2.0]));
+        assert_eq!(f.read_f32("f").unwrap(), (vec![3, 1], a.to_vec()));
+    }
+
     #[test]
     fn half_precision_values() {
         assert_eq!(f16_to_f32(0x3c00), 1.0);
