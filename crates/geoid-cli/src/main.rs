@@ -34,9 +34,22 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Phase 2: voxel consensus and per-view guidance targets from geometry + predictions.
+    ///
+    /// Pools the confident 3D points of all views, groups them into voxels of alpha x the median
+    /// nearest-neighbour distance, takes per voxel the weighted median (eq. 1) of the views'
+    /// initial predictions and its MAD, holds out a share of voxels for evaluation, and writes
+    /// for every view the targets of the voxels it sees (eq. 2), outliers excluded. OUT holds
+    /// voxels, consensus, targets and the depth maps and cameras; OUT with `.json` the counts
+    /// and seconds per stage. Defaults are the paper's.
     Consensus(commands::consensus::Args),
     /// Score any predictions for cross-view consistency on a consensus file's voxels (and
     /// against ground truth with --gt).
+    ///
+    /// For every held-out voxel (or every voxel with `--voxels all`) and the views where it is
+    /// visible, the median absolute deviation of their values at the projected centre; averaged
+    /// over channels, then voxels. Lower is more consistent. Predictions from any method and at
+    /// any resolution are scored on the same correspondences, as long as their views carry the
+    /// consensus file's names (or come in its order).
     Eval(commands::eval::Args),
     /// Write a synthetic scene (geometry, perturbed predictions, true maps) with known answers.
     Synth(commands::synth::Args),
