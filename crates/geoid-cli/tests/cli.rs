@@ -27,13 +27,15 @@ fn err(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
-fn synth(dir: &Path, views: usize) {
-    ok(&[
+/// A small synthetic scene in `dir`; `extra` adds options.
+fn synth(dir: &Path, views: usize, extra: &[&str]) {
+    let views = views.to_string();
+    let mut args = vec![
         "synth",
         "--out",
         dir.to_str().unwrap(),
         "--views",
-        &views.to_string(),
+        &views,
         "--width",
         "98",
         "--height",
@@ -42,7 +44,9 @@ fn synth(dir: &Path, views: usize) {
         "80",
         "--pred-height",
         "60",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    ok(&args);
 }
 
 /// Arguments of `geoid consensus` on files of `dir`.
@@ -89,7 +93,7 @@ fn json(path: &Path) -> serde_json::Value {
 fn synth_consensus_eval_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    synth(d, 4);
+    synth(d, 4, &[]);
     ok(&strs(&consensus(
         d,
         "geometry.safetensors",
@@ -141,23 +145,7 @@ fn synth_consensus_eval_end_to_end() {
 fn folder_predictions_give_the_same_consensus_as_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    synth(d, 3);
-    ok(&[
-        "synth",
-        "--out",
-        d.join("f").to_str().unwrap(),
-        "--views",
-        "3",
-        "--width",
-        "98",
-        "--height",
-        "70",
-        "--pred-width",
-        "80",
-        "--pred-height",
-        "60",
-        "--folders",
-    ]);
+    synth(&d.join("f"), 3, &["--folders"]);
     let f = d.join("f");
     assert!(
         f.join("predictions/img_000/albedo.exr").exists()
@@ -196,7 +184,7 @@ fn folder_predictions_give_the_same_consensus_as_the_file() {
 fn bad_inputs_name_the_file_and_the_problem() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    synth(d, 3);
+    synth(d, 3, &[]);
     let p = |n: &str| d.join(n).to_str().unwrap().to_string();
     std::fs::write(d.join("junk.safetensors"), b"junk").unwrap();
     // (geometry, predictions, output, what the message must say)

@@ -390,35 +390,10 @@ impl TensorData<'_> {
     }
 
     fn write_to<W: Write>(&self, w: &mut W) -> std::io::Result<()> {
-        const CHUNK: usize = 16_384;
         match self {
-            TensorData::F32(d) if cfg!(target_endian = "little") => {
-                w.write_all(bytemuck::cast_slice(d))?
-            }
-            TensorData::F32(d) => {
-                for c in d.chunks(CHUNK) {
-                    let bytes: Vec<u8> = c.iter().flat_map(|v| v.to_le_bytes()).collect();
-                    w.write_all(&bytes)?;
-                }
-            }
-            TensorData::I32(d) if cfg!(target_endian = "little") => {
-                w.write_all(bytemuck::cast_slice(d))?
-            }
-            TensorData::U32(d) if cfg!(target_endian = "little") => {
-                w.write_all(bytemuck::cast_slice(d))?
-            }
-            TensorData::U32(d) => {
-                for c in d.chunks(CHUNK) {
-                    let bytes: Vec<u8> = c.iter().flat_map(|v| v.to_le_bytes()).collect();
-                    w.write_all(&bytes)?;
-                }
-            }
-            TensorData::I32(d) => {
-                for c in d.chunks(CHUNK) {
-                    let bytes: Vec<u8> = c.iter().flat_map(|v| v.to_le_bytes()).collect();
-                    w.write_all(&bytes)?;
-                }
-            }
+            TensorData::F32(d) => write_words(w, bytemuck::cast_slice(d))?,
+            TensorData::I32(d) => write_words(w, bytemuck::cast_slice(d))?,
+            TensorData::U32(d) => write_words(w, d)?,
             TensorData::U8(d) => w.write_all(d)?,
             TensorData::F32Parts(parts) => {
                 for d in parts {
@@ -439,6 +414,19 @@ impl TensorData<'_> {
         }
         Ok(())
     }
+}
+
+/// Writes 4-byte words little-endian: straight from memory on a little-endian machine, byte
+/// swapped in chunks elsewhere.
+fn write_words<W: Write>(w: &mut W, words: &[u32]) -> std::io::Result<()> {
+    if cfg!(target_endian = "little") {
+        return w.write_all(bytemuck::cast_slice(words));
+    }
+    for c in words.chunks(16_384) {
+        let bytes: Vec<u8> = c.iter().flat_map(|v| v.to_le_bytes()).collect();
+        w.write_all(&bytes)?;
+    }
+    Ok(())
 }
 
 /// Collects tensors and metadata, then writes one safetensors file atomically.
