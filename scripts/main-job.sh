@@ -5,6 +5,7 @@
 # (or a predictions folder) it runs on that.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+eval "$(bash scripts/torch-env.sh)"
 cargo build --release -q -p geoid-cli
 geoid=target/release/geoid
 scene=${1:-}

@@ -51,6 +51,13 @@ enum Command {
     /// any resolution are scored on the same correspondences, as long as their views carry the
     /// consensus file's names (or come in its order).
     Eval(commands::eval::Args),
+    /// Run a base predictor (Marigold IID Appearance), unguided, on a folder of photos.
+    ///
+    /// Every image is processed independently, as the single-view model was trained: resized so
+    /// its longer side is --resolution, N DDIM steps from seeded noise, decoded, resized back,
+    /// converted to linear albedo, roughness and metallicity. The output folder is what
+    /// `geoid consensus` and `geoid eval` read as --predictions.
+    Predict(commands::predict::Args),
     /// Write a synthetic scene (geometry, perturbed predictions, true maps) with known answers.
     Synth(commands::synth::Args),
     /// Benchmarks.
@@ -58,7 +65,21 @@ enum Command {
     Bench(commands::bench::Bench),
 }
 
+/// `geoid --version`: the crate version, then the libtorch it runs on and the devices it can
+/// use (found at run time, since the binary may run against another machine's libtorch).
+fn print_version() {
+    println!("geoid {}", env!("CARGO_PKG_VERSION"));
+    println!("{}", geoid_models::device::TorchInfo::current().describe());
+}
+
 fn main() -> ExitCode {
+    if std::env::args()
+        .skip(1)
+        .any(|a| a == "--version" || a == "-V")
+    {
+        print_version();
+        return ExitCode::SUCCESS;
+    }
     let cli = Cli::parse();
     let level = match (cli.quiet, cli.verbose) {
         (true, _) => "warn",
@@ -75,6 +96,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Consensus(a) => commands::consensus::run(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::Predict(a) => commands::predict::run(a),
         Command::Synth(a) => commands::synth::run(a),
         Command::Bench(b) => commands::bench::run(b),
     };

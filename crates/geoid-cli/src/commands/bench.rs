@@ -19,6 +19,9 @@ pub enum Bench {
     /// on synthetic scenes of 518x392 geometry and 512-wide predictions, each run in a fresh
     /// `geoid consensus` process so that peak memory is per run.
     Consensus(ConsensusBench),
+    /// Seconds per UNet call and per VAE decode of the full-size SD2 configuration (random
+    /// weights, no checkpoint needed); `scripts/bench-diffusion.sh` puts diffusers next to it.
+    Diffusion(super::bench_diffusion::DiffusionBench),
 }
 
 /// Options of `geoid bench consensus`.
@@ -76,6 +79,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 pub fn run(b: Bench) -> Result<()> {
     match b {
         Bench::Consensus(a) => consensus(a),
+        Bench::Diffusion(a) => super::bench_diffusion::run(a),
     }
 }
 

@@ -1,14 +1,23 @@
-//! PNG (8/16-bit) and EXR (linear float) images.
+//! PNG (8/16-bit) and EXR (linear float) images, and JPEG photos (read only).
 //!
-//! Maps live in memory as linear f32 and the two formats differ only in how they get there:
+//! Maps live in memory as linear f32 and the formats differ only in how they get there:
 //!
-//! - PNG stores integers, so reading scales them to `[0, 1]` and writing clamps and rounds. Whether
-//!   those numbers are sRGB-encoded is a property of the *content* (albedo is a colour and is
-//!   conventionally sRGB in 8/16-bit files; roughness and metallicity are data and are not), so
-//!   [`read_image`] returns the stored values and the caller decodes with [`srgb_to_linear`] where
-//!   the content calls for it. `sRGB`/`gAMA`/`iCCP` chunks are deliberately not interpreted:
-//!   predictors write them inconsistently, and the meaning of a map is fixed by its modality.
+//! - PNG and JPEG store integers, so reading scales them to `[0, 1]` (and PNG writing clamps and
+//!   rounds). Whether those numbers are sRGB-encoded is a property of the *content* (albedo and
+//!   photos are colour and conventionally sRGB in 8/16-bit files; roughness and metallicity are
+//!   data and are not), so [`read_image`] returns the stored values and the caller decodes with
+//!   [`srgb_to_linear`] where the content calls for it. PNG `sRGB`/`gAMA`/`iCCP` chunks and JPEG
+//!   ICC profiles are deliberately not interpreted: predictors write them inconsistently, and the
+//!   meaning of a map is fixed by its modality.
 //! - EXR stores floats that are linear by convention, so values are taken exactly as stored.
+//!
+//! JPEG is read so that folders of photos can be fed to the predictor; it is never written, since
+//! its loss would corrupt data maps. A photo is used as stored: its EXIF orientation is *not*
+//! applied, like the reference VGGT and Marigold loaders, so geometry and predictions share one
+//! pixel grid. A file whose orientation asks viewers to rotate or mirror it gets a warning saying
+//! so; rotate such files first (e.g. `exiftran -ai` or `mogrify -auto-orient`) if the stored
+//! grid is not the one wanted. A truncated or corrupt JPEG is an error rather than an image
+//! partly filled with gray, as lenient decoders (and browsers) show it.
 //!
 //! The decoder is chosen by the file extension rather than by sniffing the content, so a file
 //! named `albedo.png` that holds something else fails with an error naming it instead of being
@@ -23,7 +32,8 @@ use crate::io::atomic::write_bytes_atomic;
 use crate::map::Map;
 
 /// The formats [`read_image`] understands, for error messages.
-const SUPPORTED: &str = "supported: .png (8/16-bit gray, gray+alpha, RGB, RGBA, palette) and .exr";
+const SUPPORTED: &str = "supported: .png (8/16-bit gray, gray+alpha, RGB, RGBA, palette), \
+                         .jpg/.jpeg (8-bit gray, YCbCr, RGB; baseline or progressive) and .exr";
 
 /// Sample depth of a written PNG.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,26 +48,41 @@ pub enum PngBits {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Format {
     Png,
+    Jpeg,
     Exr,
 }
 
-/// The format of `path` by its extension (case-insensitive), if it is one we read and write.
+/// The format of `path` by its extension (case-insensitive), if it is one we read.
 fn format_of(path: &Path) -> Option<Format> {
     let ext = path.extension()?.to_str()?.to_ascii_lowercase();
     match ext.as_str() {
         "png" => Some(Format::Png),
+        "jpg" | "jpeg" => Some(Format::Jpeg),
         "exr" => Some(Format::Exr),
         _ => None,
     }
 }
 
-/// Reads a PNG or EXR image into a map: 1 channel for gray or single-channel images, 3 for colour.
+/// Whether [`read_image`] reads `path` by its extension: `.png`, `.exr`, `.jpg` or `.jpeg`, in
+/// any case. For listing input folders.
 ///
-/// PNG values are scaled to `[0, 1]` and returned as stored (no sRGB decoding, see the module
-/// docs); alpha is dropped because no modality uses it. EXR values are returned as stored.
+/// Only the name is looked at: the file system is not touched, so a caller listing a folder
+/// still checks that the entry is a file, and a misnamed file is reported when it is read.
+pub fn is_image_file(path: &Path) -> bool {
+    format_of(path).is_some()
+}
+
+/// Reads a PNG, JPEG or EXR image into a map: 1 channel for gray or single-channel images, 3 for
+/// colour.
+///
+/// PNG and JPEG values are scaled to `[0, 1]` and returned as stored (no sRGB decoding, see the
+/// module docs); PNG alpha is dropped because no modality uses it. JPEG pixels are returned in
+/// their stored orientation whatever the EXIF orientation says (see the module docs); CMYK JPEGs
+/// are refused. EXR values are returned as stored.
 pub fn read_image(path: &Path) -> Result<Map> {
     match format_of(path) {
         Some(Format::Png) => read_png(path),
+        Some(Format::Jpeg) => read_jpeg(path),
         Some(Format::Exr) => read_exr(path),
         None => Err(Error::format(
             path,
@@ -141,6 +166,179 @@ fn read_png(path: &Path) -> Result<Map> {
         channels: keep,
         data,
     })
+}
+
+fn read_jpeg(path: &Path) -> Result<Map> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    // The decoder is fuzzed, but a photo folder is untrusted input and one bad file should not
+    // take a whole run down: a panic inside it becomes an error naming the file. Only local
+    // buffers are touched, so nothing is left half-updated.
+    let (map, orientation) =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode_jpeg(path, &bytes)))
+            .map_err(|_| Error::format(path, "the JPEG decoder failed on this file"))??;
+    // 1 is "as stored"; 0 (written by some cameras for "unknown") and values past 8 make viewers
+    // show the image as stored too, so only 2 to 8 disagree with what the user sees.
+    if let Some(o @ 2..=8) = orientation {
+        tracing::warn!(
+            "{}: EXIF orientation {o} asks viewers to {}; the image is used as stored \
+             ({}x{}), so geometry and predictions share that pixel grid. If that is not wanted, \
+             rotate the file first (e.g. `exiftran -ai` or `mogrify -auto-orient`)",
+            path.display(),
+            match o {
+                2 => "mirror it left to right",
+                3 => "rotate it by 180 degrees",
+                4 => "mirror it top to bottom",
+                5 => "transpose it",
+                6 => "rotate it 90 degrees clockwise",
+                7 => "transverse it",
+                _ => "rotate it 90 degrees counter-clockwise",
+            },
+            map.width,
+            map.height
+        );
+    }
+    Ok(map)
+}
+
+/// Decodes the JPEG file `bytes` (read from `path`, which errors name) into a map, and returns
+/// the EXIF orientation it declares, if any.
+fn decode_jpeg(path: &Path, bytes: &[u8]) -> Result<(Map, Option<u16>)> {
+    use zune_jpeg::errors::DecodeErrors;
+    use zune_jpeg::zune_core::bytestream::ZCursor;
+    use zune_jpeg::zune_core::colorspace::ColorSpace;
+    use zune_jpeg::zune_core::options::DecoderOptions;
+    use zune_jpeg::JpegDecoder;
+
+    let unreadable = |e: DecodeErrors| Error::format(path, format!("not a readable JPEG: {e}"));
+    // Strict: a truncated file or corrupt entropy-coded data is an error, where the lenient
+    // default would fill what it cannot decode with gray and carry on.
+    let options = DecoderOptions::default().set_strict_mode(true);
+    let mut headers = JpegDecoder::new_with_options(ZCursor::new(bytes), options);
+    headers.decode_headers().map_err(unreadable)?;
+    let orientation = headers.exif().and_then(|tiff| exif_orientation(tiff));
+    let (out, channels) = match headers.input_colorspace() {
+        Some(ColorSpace::Luma) => (ColorSpace::Luma, 1),
+        Some(ColorSpace::YCbCr | ColorSpace::RGB) => (ColorSpace::RGB, 3),
+        Some(ColorSpace::CMYK | ColorSpace::YCCK) => {
+            return Err(Error::format(
+                path,
+                "CMYK JPEG is not supported (its colours depend on a print profile); \
+                 convert it to RGB first, e.g. with `magick in.jpg -colorspace sRGB out.jpg`",
+            ));
+        }
+        other => {
+            return Err(Error::format(
+                path,
+                format!(
+                    "JPEG colour space {other:?} is not supported; gray, YCbCr and RGB are read"
+                ),
+            ));
+        }
+    };
+    if ends_after_scan(bytes) == Some(false) {
+        return Err(Error::format(
+            path,
+            "not a readable JPEG: it ends without its end-of-image marker, so the file is \
+             truncated (copy or export it again)",
+        ));
+    }
+    // The decoder picks its colour conversion when it reads the headers, so the output colour
+    // space is set on a fresh decoder rather than on the one that has read them.
+    let mut decoder =
+        JpegDecoder::new_with_options(ZCursor::new(bytes), options.jpeg_set_out_colorspace(out));
+    let pixels = decoder.decode().map_err(unreadable)?;
+    let (w, h) = decoder
+        .dimensions()
+        .ok_or_else(|| Error::format(path, "JPEG decoder returned no image size"))?;
+    if w == 0 || h == 0 {
+        return Err(Error::format(path, "JPEG has no pixels"));
+    }
+    if pixels.len() != w * h * channels {
+        return Err(Error::format(
+            path,
+            format!(
+                "JPEG decoder returned {} bytes for a {w}x{h}x{channels} image",
+                pixels.len()
+            ),
+        ));
+    }
+    let map = Map {
+        width: w,
+        height: h,
+        channels,
+        data: pixels.iter().map(|&v| v as f32 / 255.0).collect(),
+    };
+    Ok((map, orientation))
+}
+
+/// Whether the JPEG file `bytes` has an end-of-image marker after the start of its first scan.
+/// Without one the file was cut short, which the strict decoder misses when the cut falls in the
+/// last row of blocks. `None` when the segments before the first scan cannot be walked; the
+/// decoder, which has accepted them, then has the last word.
+fn ends_after_scan(bytes: &[u8]) -> Option<bool> {
+    let mut at = 2; // past the start-of-image marker
+    loop {
+        if *bytes.get(at)? != 0xFF {
+            return None;
+        }
+        match *bytes.get(at + 1)? {
+            0xFF => at += 1, // fill byte before a marker
+            0xDA => break,   // start of scan
+            0x01 | 0xD0..=0xD7 => at += 2,
+            _ => {
+                let len = u16::from_be_bytes([*bytes.get(at + 2)?, *bytes.get(at + 3)?]);
+                at = at.checked_add(2 + usize::from(len))?;
+            }
+        }
+    }
+    // Entropy-coded data escapes 0xFF as 0xFF 0x00, so 0xFF 0xD9 past this point is the marker.
+    Some(bytes[at..].windows(2).any(|w| w == [0xFF, 0xD9]))
+}
+
+/// The EXIF orientation (tag 0x0112 of IFD0, 1 to 8 when valid) in `tiff`, an EXIF block as it
+/// follows the `Exif\0\0` header of a JPEG's APP1 segment: a TIFF header (`II` or `MM`, 42, the
+/// offset of IFD0) and the IFDs it points to. `None` when the tag is absent or anything on the way
+/// to it is malformed; never panics, whatever the bytes.
+fn exif_orientation(tiff: &[u8]) -> Option<u16> {
+    let big_endian = match tiff.get(..2)? {
+        b"MM" => true,
+        b"II" => false,
+        _ => return None,
+    };
+    let u16_at = |at: usize| -> Option<u16> {
+        let b: [u8; 2] = tiff.get(at..at.checked_add(2)?)?.try_into().ok()?;
+        Some(if big_endian {
+            u16::from_be_bytes(b)
+        } else {
+            u16::from_le_bytes(b)
+        })
+    };
+    let u32_at = |at: usize| -> Option<u32> {
+        let b: [u8; 4] = tiff.get(at..at.checked_add(4)?)?.try_into().ok()?;
+        Some(if big_endian {
+            u32::from_be_bytes(b)
+        } else {
+            u32::from_le_bytes(b)
+        })
+    };
+    if u16_at(2)? != 42 {
+        return None;
+    }
+    let ifd0 = usize::try_from(u32_at(4)?).ok()?;
+    let entries = u16_at(ifd0)?;
+    // Each entry is 12 bytes: tag, type, count, then the value itself when it fits in 4 bytes.
+    for i in 0..usize::from(entries) {
+        let entry = ifd0.checked_add(2 + 12 * i)?;
+        if u16_at(entry)? != 0x0112 {
+            continue;
+        }
+        const SHORT: u16 = 3;
+        if u16_at(entry + 2)? != SHORT || u32_at(entry + 4)? == 0 {
+            return None;
+        }
+        return u16_at(entry + 8);
+    }
+    None
 }
 
 fn read_exr(path: &Path) -> Result<Map> {
@@ -670,14 +868,312 @@ mod tests {
         assert!(read_image(&p).unwrap_err().to_string().contains("chroma"));
     }
 
+    /// Encodes `pixels` (gray or RGB, `w`x`h`) as a JPEG at quality 100 without chroma
+    /// subsampling, so flat 8x8 blocks decode to within a level or two of the input; `exif` is a
+    /// TIFF block to embed as an APP1 Exif segment.
+    fn jpeg_bytes(
+        w: u16,
+        h: u16,
+        color: jpeg_encoder::ColorType,
+        pixels: &[u8],
+        exif: Option<&[u8]>,
+        progressive: bool,
+    ) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        let mut enc = jpeg_encoder::Encoder::new(&mut bytes, 100);
+        enc.set_sampling_factor(jpeg_encoder::SamplingFactor::F_1_1);
+        enc.set_progressive(progressive);
+        if let Some(tiff) = exif {
+            enc.add_exif_metadata(tiff).unwrap();
+        }
+        enc.encode(pixels, w, h, color).unwrap();
+        bytes
+    }
+
+    /// A 16x8 RGB image: the left 8x8 block (200, 100, 50), the right one (10, 240, 128).
+    fn two_patches_rgb() -> Vec<u8> {
+        let mut px = Vec::new();
+        for _y in 0..8 {
+            for x in 0..16 {
+                px.extend(if x < 8 {
+                    [200, 100, 50]
+                } else {
+                    [10, 240, 128]
+                });
+            }
+        }
+        px
+    }
+
+    /// Asserts that `m` is `w`x`h`x`c` and every pixel is within `tol` levels (of 255) of
+    /// `expect(x)`, the stored value at column `x`.
+    fn assert_levels(
+        m: &Map,
+        (w, h, c): (usize, usize, usize),
+        expect: impl Fn(usize) -> Vec<u8>,
+        tol: f32,
+    ) {
+        assert_eq!((m.width, m.height, m.channels), (w, h, c));
+        for (i, px) in m.data.chunks_exact(c).enumerate() {
+            let want = expect(i % w);
+            for (k, (&got, &want)) in px.iter().zip(&want).enumerate() {
+                assert!(
+                    (got * 255.0 - want as f32).abs() <= tol,
+                    "pixel {i} channel {k}: {} vs {want}",
+                    got * 255.0
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn jpeg_colour_reads_as_stored_values() {
+        let dir = tempfile::tempdir().unwrap();
+        let expect = |x: usize| {
+            if x < 8 {
+                vec![200, 100, 50]
+            } else {
+                vec![10, 240, 128]
+            }
+        };
+        for (name, progressive) in [("photo.JPG", false), ("photo.jpeg", true)] {
+            let p = dir.path().join(name);
+            let bytes = jpeg_bytes(
+                16,
+                8,
+                jpeg_encoder::ColorType::Rgb,
+                &two_patches_rgb(),
+                None,
+                progressive,
+            );
+            std::fs::write(&p, bytes).unwrap();
+            let m = read_image(&p).unwrap();
+            // Within JPEG's colour-conversion rounding of the stored levels, not sRGB-decoded
+            // (200/255 = 0.784 would be 0.578 decoded).
+            assert_levels(&m, (16, 8, 3), expect, 3.0);
+            assert!((m.data[0] - 200.0 / 255.0).abs() < 0.012, "{}", m.data[0]);
+        }
+    }
+
+    #[test]
+    fn jpeg_gray_reads_as_one_channel() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("gray.jpg");
+        let px: Vec<u8> = (0..16 * 8)
+            .map(|i| if i % 16 < 8 { 64 } else { 192 })
+            .collect();
+        std::fs::write(
+            &p,
+            jpeg_bytes(16, 8, jpeg_encoder::ColorType::Luma, &px, None, false),
+        )
+        .unwrap();
+        let m = read_image(&p).unwrap();
+        assert_levels(&m, (16, 8, 1), |x| vec![if x < 8 { 64 } else { 192 }], 1.0);
+    }
+
+    /// A TIFF-structured EXIF block, as it follows `Exif\0\0`: IFD0 holds `ImageWidth` and then
+    /// `Orientation` = `orientation`, in the given byte order.
+    fn exif_tiff(big_endian: bool, orientation: u16) -> Vec<u8> {
+        let u16b = |v: u16| {
+            if big_endian {
+                v.to_be_bytes()
+            } else {
+                v.to_le_bytes()
+            }
+        };
+        let u32b = |v: u32| {
+            if big_endian {
+                v.to_be_bytes()
+            } else {
+                v.to_le_bytes()
+            }
+        };
+        let mut t = Vec::new();
+        t.extend(if big_endian { b"MM" } else { b"II" });
+        t.extend(u16b(42));
+        t.extend(u32b(8)); // IFD0 right after the header
+        t.extend(u16b(2));
+        // ImageWidth: LONG, count 1, value 4.
+        t.extend(u16b(0x0100));
+        t.extend(u16b(4));
+        t.extend(u32b(1));
+        t.extend(u32b(4));
+        // Orientation: SHORT, count 1, value in the first two bytes of the value field.
+        t.extend(u16b(0x0112));
+        t.extend(u16b(3));
+        t.extend(u32b(1));
+        t.extend(u16b(orientation));
+        t.extend([0, 0]);
+        t.extend(u32b(0)); // no IFD1
+        t
+    }
+
+    #[test]
+    fn exif_orientation_parser() {
+        assert_eq!(exif_orientation(&exif_tiff(false, 6)), Some(6));
+        assert_eq!(exif_orientation(&exif_tiff(true, 6)), Some(6));
+        assert_eq!(exif_orientation(&exif_tiff(true, 1)), Some(1));
+        // Hand-checked bytes of the little-endian block: the tag sits at offset 22.
+        let t = exif_tiff(false, 8);
+        assert_eq!(&t[..10], &[b'I', b'I', 42, 0, 8, 0, 0, 0, 2, 0]);
+        assert_eq!(&t[22..32], &[0x12, 0x01, 3, 0, 1, 0, 0, 0, 8, 0]);
+        assert_eq!(exif_orientation(&t), Some(8));
+        // No orientation tag: the second entry renamed to 0x0113.
+        let mut t = exif_tiff(false, 6);
+        t[22] = 0x13;
+        assert_eq!(exif_orientation(&t), None);
+        // Malformed: wrong byte-order mark, wrong magic, IFD0 past the end, wrong value type.
+        let mut t = exif_tiff(false, 6);
+        t[0] = b'X';
+        assert_eq!(exif_orientation(&t), None);
+        let mut t = exif_tiff(true, 6);
+        t[3] = 43;
+        assert_eq!(exif_orientation(&t), None);
+        let mut t = exif_tiff(false, 6);
+        t[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert_eq!(exif_orientation(&t), None);
+        let mut t = exif_tiff(false, 6);
+        t[24] = 4;
+        assert_eq!(exif_orientation(&t), None);
+        // A huge entry count over a short block, and every truncation, end without panicking.
+        let mut t = exif_tiff(false, 6);
+        t[22] = 0x13;
+        t[8..10].copy_from_slice(&u16::MAX.to_le_bytes());
+        assert_eq!(exif_orientation(&t), None);
+        let t = exif_tiff(true, 6);
+        for n in 0..t.len() {
+            let got = exif_orientation(&t[..n]);
+            assert!(got.is_none() || (n >= 32 && got == Some(6)), "{n}: {got:?}");
+        }
+        assert_eq!(exif_orientation(&[]), None);
+    }
+
+    #[test]
+    fn jpeg_exif_orientation_is_reported_not_applied() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("rotated.jpg");
+        // 16x8 stored; orientation 6 would show it 8x16.
+        let bytes = jpeg_bytes(
+            16,
+            8,
+            jpeg_encoder::ColorType::Rgb,
+            &two_patches_rgb(),
+            Some(&exif_tiff(true, 6)),
+            false,
+        );
+        std::fs::write(&p, &bytes).unwrap();
+        let (m, orientation) = decode_jpeg(&p, &bytes).unwrap();
+        assert_eq!(orientation, Some(6));
+        let expect = |x: usize| {
+            if x < 8 {
+                vec![200, 100, 50]
+            } else {
+                vec![10, 240, 128]
+            }
+        };
+        assert_levels(&m, (16, 8, 3), expect, 3.0);
+        // The public path reads it the same (and warns).
+        assert_eq!(read_image(&p).unwrap(), m);
+        // Without EXIF there is no orientation.
+        let plain = jpeg_bytes(
+            16,
+            8,
+            jpeg_encoder::ColorType::Rgb,
+            &two_patches_rgb(),
+            None,
+            false,
+        );
+        assert_eq!(decode_jpeg(&p, &plain).unwrap().1, None);
+    }
+
+    #[test]
+    fn jpeg_damage_and_cmyk_are_errors_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        // Noise, so that most of the file is entropy-coded data (a flat image is mostly headers).
+        let mut state = 12345u32;
+        let noise: Vec<u8> = (0..64 * 48 * 3)
+            .map(|_| {
+                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (state >> 24) as u8
+            })
+            .collect();
+        let bytes = jpeg_bytes(64, 48, jpeg_encoder::ColorType::Rgb, &noise, None, false);
+        assert!(bytes.len() > 4000, "{}", bytes.len());
+        let p = dir.path().join("cut.jpg");
+        std::fs::write(&p, &bytes).unwrap();
+        assert_eq!(read_image(&p).unwrap().width, 64);
+        // Cut in the headers, in the entropy-coded data, in its last row of blocks, and just
+        // before the end marker.
+        for n in [
+            0,
+            2,
+            20,
+            400,
+            bytes.len() / 2,
+            bytes.len() - 40,
+            bytes.len() - 2,
+        ] {
+            std::fs::write(&p, &bytes[..n]).unwrap();
+            let e = read_image(&p).unwrap_err();
+            assert!(matches!(e, Error::Format { .. }), "{n}: {e}");
+            let e = e.to_string();
+            assert!(
+                e.contains("cut.jpg") && e.contains("not a readable JPEG"),
+                "{n}: {e}"
+            );
+        }
+        // No prefix panics, whatever it decodes to.
+        for n in 0..bytes.len() {
+            let _ = decode_jpeg(&p, &bytes[..n]);
+        }
+        let p = dir.path().join("print.jpg");
+        let cmyk = [0u8, 128, 255, 10].repeat(8 * 8);
+        std::fs::write(
+            &p,
+            jpeg_bytes(8, 8, jpeg_encoder::ColorType::Cmyk, &cmyk, None, false),
+        )
+        .unwrap();
+        let e = read_image(&p).unwrap_err().to_string();
+        assert!(e.contains("print.jpg") && e.contains("CMYK"), "{e}");
+    }
+
+    #[test]
+    fn image_files_by_extension() {
+        for name in [
+            "a.png",
+            "a.PNG",
+            "b.exr",
+            "c.jpg",
+            "c.Jpg",
+            "d.jpeg",
+            "d.JPEG",
+            "dir/e.JpEg",
+        ] {
+            assert!(is_image_file(Path::new(name)), "{name}");
+        }
+        for name in ["a.tif", "a.jpe", "a.png.txt", "png", "a", ""] {
+            assert!(!is_image_file(Path::new(name)), "{name}");
+        }
+    }
+
     #[test]
     fn errors_name_the_file_and_the_problem() {
         let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("albedo.jpg");
+        let p = dir.path().join("albedo.tif");
         std::fs::write(&p, b"x").unwrap();
         let e = read_image(&p).unwrap_err().to_string();
         assert!(
-            e.contains("albedo.jpg") && e.contains(".png") && e.contains(".exr"),
+            e.contains("albedo.tif")
+                && e.contains(".png")
+                && e.contains(".jpg")
+                && e.contains(".exr"),
+            "{e}"
+        );
+        let p = dir.path().join("broken.jpeg");
+        std::fs::write(&p, b"not a jpeg at all").unwrap();
+        let e = read_image(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("broken.jpeg") && e.contains("not a readable JPEG"),
             "{e}"
         );
         let p = dir.path().join("broken.png");

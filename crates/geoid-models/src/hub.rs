@@ -1,0 +1,143 @@
+//! Where a model's files are: a local folder in the Hugging Face layout, or a Hub id found in
+//! (or downloaded into) the Hugging Face cache, with the cache locations and HF_HUB_OFFLINE the
+//! Python tools use, so a model fetched by either is found by both.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// The Hugging Face hub cache folder: `HF_HUB_CACHE`, else `HF_HOME/hub`, else
+/// `$XDG_CACHE_HOME/huggingface/hub`, else `~/.cache/huggingface/hub`.
+pub fn cache_dir() -> PathBuf {
+    let var = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    if let Some(p) = var("HF_HUB_CACHE") {
+        return p;
+    }
+    if let Some(p) = var("HF_HOME") {
+        return p.join("hub");
+    }
+    let cache = var("XDG_CACHE_HOME")
+        .or_else(|| var("HOME").map(|h| h.join(".cache")))
+        .unwrap_or_else(|| PathBuf::from(".cache"));
+    cache.join("huggingface").join("hub")
+}
+
+/// Whether HF_HUB_OFFLINE forbids downloads.
+pub fn offline() -> bool {
+    std::env::var("HF_HUB_OFFLINE")
+        .map(|v| matches!(v.to_ascii_lowercase().as_str(), "1" | "true" | "yes" | "on"))
+        .unwrap_or(false)
+}
+
+/// Whether `spec` reads as a Hub id (`owner/name`) rather than a path.
+pub fn is_hub_id(spec: &str) -> bool {
+    let parts: Vec<&str> = spec.split('/').collect();
+    parts.len() == 2
+        && parts.iter().all(|p| {
+            !p.is_empty()
+                && p.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+                && !p.starts_with('.')
+        })
+}
+
+/// The snapshot folder of `id` in the cache at `cache`, if it has one: the commit `refs/main`
+/// names, else the only (or most recently modified) snapshot.
+pub fn cached_snapshot(cache: &Path, id: &str) -> Option<PathBuf> {
+    let repo = cache.join(format!("models--{}", id.replace('/', "--")));
+    if let Ok(commit) = std::fs::read_to_string(repo.join("refs").join("main")) {
+        let dir = repo.join("snapshots").join(commit.trim());
+        if dir.is_dir() {
+            return Some(dir);
+        }
+    }
+    let entries = std::fs::read_dir(repo.join("snapshots")).ok()?;
+    entries
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_dir())
+        .max_by_key(|e| e.metadata().and_then(|m| m.modified()).ok())
+        .map(|e| e.path())
+}
+
+/// Resolves `spec` (a folder, or a Hub id) to a local folder that holds every file in `files`
+/// (paths relative to the model root, each a list of alternatives of which one must exist).
+/// A Hub id missing from the cache is downloaded unless HF_HUB_OFFLINE is set.
+pub fn resolve(spec: &str, files: &[Vec<String>]) -> Result<PathBuf> {
+    let path = Path::new(spec);
+    if path.is_dir() {
+        return Ok(path.to_path_buf());
+    }
+    if !is_hub_id(spec) {
+        return Err(Error::NotFound(format!(
+            "{spec}: no such folder (give a folder in the diffusers layout, or a Hugging Face id such as owner/name)"
+        )));
+    }
+    let cache = cache_dir();
+    if let Some(dir) = cached_snapshot(&cache, spec) {
+        if missing(&dir, files).is_empty() {
+            return Ok(dir);
+        }
+    }
+    if offline() {
+        return Err(Error::NotFound(format!(
+            "{spec} is not (completely) in the Hugging Face cache at {} and HF_HUB_OFFLINE is set. \
+             Download it where the network allows with `huggingface-cli download {spec}` (or run \
+             geoid there without HF_HUB_OFFLINE), then copy the cache or pass the folder with --weights.",
+            cache.display()
+        )));
+    }
+    download(spec, &cache, files)
+}
+
+fn missing(dir: &Path, files: &[Vec<String>]) -> Vec<String> {
+    files
+        .iter()
+        .filter(|alts| !alts.iter().any(|f| dir.join(f).is_file()))
+        .map(|alts| alts.join(" | "))
+        .collect()
+}
+
+/// Downloads the files of `id` into the cache and returns the snapshot folder.
+fn download(id: &str, cache: &Path, files: &[Vec<String>]) -> Result<PathBuf> {
+    let fail = |what: String| {
+        Error::NotFound(format!(
+            "{id}: could not download from the Hugging Face Hub ({what}). Check the network and the id; \
+             with `huggingface-cli download {id}` on a machine with network, copy {} here, or pass a local \
+             folder with --weights.",
+            cache.display()
+        ))
+    };
+    tracing::info!("downloading {id} into {}", cache.display());
+    let api = hf_hub::api::sync::ApiBuilder::new()
+        .with_cache_dir(cache.to_path_buf())
+        .with_progress(true)
+        .build()
+        .map_err(|e| fail(e.to_string()))?;
+    let repo = api.model(id.to_string());
+    let listed: Vec<String> = repo
+        .info()
+        .map_err(|e| fail(e.to_string()))?
+        .siblings
+        .into_iter()
+        .map(|s| s.rfilename)
+        .collect();
+    let mut root = None;
+    for alts in files {
+        let Some(name) = alts.iter().find(|f| listed.contains(f)) else {
+            return Err(fail(format!(
+                "the repository has none of {}",
+                alts.join(", ")
+            )));
+        };
+        let local = repo.get(name).map_err(|e| fail(format!("{name}: {e}")))?;
+        if root.is_none() {
+            let depth = Path::new(name).components().count();
+            root = local.ancestors().nth(depth).map(Path::to_path_buf);
+        }
+    }
+    root.ok_or_else(|| fail("nothing to download".into()))
+}

@@ -1,0 +1,22 @@
+//! geoid-models: the learned parts of Geo-ID on tch (libtorch).
+//!
+//! [`models`] holds the networks (UNet, VAE, CLIP text encoder), [`schedulers`] the samplers,
+//! [`pipelines`] the predictors assembled from them (Marigold IID Appearance). Every port mirrors
+//! a reference implementation module for module, with the checkpoint's tensor names, and is
+//! checked against it in `tests/` on tiny random models.
+#![deny(missing_docs)]
+
+pub mod config;
+pub mod device;
+pub mod error;
+pub mod hub;
+pub mod models;
+pub mod nn;
+pub mod pipelines;
+pub mod predict;
+pub mod schedulers;
+pub mod weights;
+
+pub use error::{Error, Result};
+/// The tensor engine, for callers that pass tensors or devices in.
+pub use tch;

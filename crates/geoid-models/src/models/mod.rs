@@ -1,0 +1,7 @@
+//! The networks, one file per block family as in diffusers.
+
+pub mod attention;
+pub mod clip;
+pub mod resnet;
+pub mod unet;
+pub mod vae;

@@ -1,0 +1,79 @@
+//! The resampling and padding the Marigold reference applies around the networks (diffusers
+//! `MarigoldImageProcessor`), on [B, C, H, W] tensors.
+
+use tch::Tensor;
+
+use crate::error::{Error, Result};
+
+/// The size whose longer side is `max_edge`, the shorter scaled by floor division as the
+/// reference's `resize_to_max_edge` (so 30 x 22 at 32 becomes 32 x 23).
+pub fn max_edge_size(h: i64, w: i64, max_edge: i64) -> Result<(i64, i64)> {
+    let longest = h.max(w);
+    let (nh, nw) = (h * max_edge / longest, w * max_edge / longest);
+    if nh == 0 || nw == 0 {
+        return Err(Error::Input(format!(
+            "extreme aspect ratio {w} x {h}: one side would vanish at processing resolution {max_edge}"
+        )));
+    }
+    Ok((nh, nw))
+}
+
+/// Bilinear resize, antialiased when shrinking (PyTorch `interpolate(..., antialias=True)`).
+pub fn resize_antialias(x: &Tensor, h: i64, w: i64) -> Result<Tensor> {
+    Ok(x.f_internal_upsample_bilinear2d_aa([h, w], false, None, None)?)
+}
+
+/// Plain bilinear resize with half-pixel centres (`align_corners=False`, no antialias): how the
+/// reference brings predictions back to the input size.
+pub fn resize_bilinear(x: &Tensor, h: i64, w: i64) -> Result<Tensor> {
+    Ok(x.f_upsample_bilinear2d([h, w], false, None, None)?)
+}
+
+/// Pads right and bottom by edge replication to multiples of `align`; returns the padded
+/// tensor and the (bottom, right) amounts.
+pub fn pad_to_multiple(x: &Tensor, align: i64) -> Result<(Tensor, (i64, i64))> {
+    let s = x.size();
+    let (h, w) = (s[s.len() - 2], s[s.len() - 1]);
+    let (ph, pw) = ((align - h % align) % align, (align - w % align) % align);
+    if ph == 0 && pw == 0 {
+        return Ok((x.shallow_clone(), (0, 0)));
+    }
+    Ok((x.f_replication_pad2d([0, pw, 0, ph])?, (ph, pw)))
+}
+
+/// Removes what [`pad_to_multiple`] added.
+pub fn unpad(x: &Tensor, (ph, pw): (i64, i64)) -> Tensor {
+    let s = x.size();
+    let (h, w) = (s[s.len() - 2], s[s.len() - 1]);
+    x.narrow(-2, 0, h - ph).narrow(-1, 0, w - pw)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    #[test]
+    fn max_edge_floors_the_short_side() {
+        assert_eq!(max_edge_size(30, 22, 32).unwrap(), (32, 23));
+        assert_eq!(max_edge_size(22, 30, 24).unwrap(), (17, 24));
+        assert_eq!(max_edge_size(3000, 4000, 768).unwrap(), (576, 768));
+        assert!(max_edge_size(1, 5000, 768).is_err());
+    }
+
+    #[test]
+    fn padding_replicates_the_last_row_and_column_and_unpads_back() {
+        let x = Tensor::arange(6, (Kind::Float, Device::Cpu)).reshape([1, 1, 2, 3]);
+        let (p, pad) = pad_to_multiple(&x, 4).unwrap();
+        assert_eq!(pad, (2, 1));
+        assert_eq!(p.size(), [1, 1, 4, 4]);
+        // Bottom-right corner is the last pixel (5); the padded column repeats column 2.
+        assert_eq!(f64::try_from(p.get(0).get(0).get(3).get(3)).unwrap(), 5.0);
+        assert_eq!(f64::try_from(p.get(0).get(0).get(0).get(3)).unwrap(), 2.0);
+        assert_eq!(unpad(&p, pad).size(), [1, 1, 2, 3]);
+        assert_eq!(
+            f64::try_from((unpad(&p, pad) - &x).abs().max()).unwrap(),
+            0.0
+        );
+    }
+}

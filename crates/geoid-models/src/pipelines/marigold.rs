@@ -1,0 +1,329 @@
+//! Marigold IID Appearance (Ke et al., "Marigold: Affordable Adaptation of Diffusion-Based
+//! Image Generators for Image Analysis"; model `prs-eth/marigold-iid-appearance-v1-1`), as
+//! diffusers' `MarigoldIntrinsicsPipeline`: the image latent and an 8-channel prediction latent
+//! (albedo, material) go through the UNet for N DDIM steps from noise; each 4-channel half is
+//! decoded by the VAE.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use tch::{Device, Kind, Tensor};
+
+use super::components::{self, Loaded, DIFFUSERS_WEIGHTS, TRANSFORMERS_WEIGHTS};
+use super::image_ops::{max_edge_size, pad_to_multiple, resize_antialias, resize_bilinear, unpad};
+use super::text_cache::empty_prompt_embedding;
+use crate::device::Precision;
+use crate::error::{Error, Result};
+use crate::models::unet::UNet2DConditionModel;
+use crate::models::vae::AutoencoderKL;
+use crate::schedulers::{DdimConfig, DdimScheduler};
+
+/// The Hub id of the model the paper uses.
+pub const MARIGOLD_IID_APPEARANCE: &str = "prs-eth/marigold-iid-appearance-v1-1";
+
+/// Latent channels per target (the VAE's latent width).
+const TARGET_CHANNELS: i64 = 4;
+
+/// The fields of `model_index.json` the pipeline reads.
+#[derive(Debug, Clone, Deserialize)]
+struct ModelIndex {
+    #[serde(rename = "_class_name", default)]
+    class_name: String,
+    #[serde(default)]
+    default_denoising_steps: Option<usize>,
+    #[serde(default)]
+    default_processing_resolution: Option<i64>,
+    #[serde(default)]
+    target_properties: Option<serde_json::Value>,
+}
+
+/// How to run the pipeline; `None` takes the model's own default.
+#[derive(Debug, Clone, Default)]
+pub struct MarigoldOptions {
+    /// DDIM steps (model default: 4).
+    pub steps: Option<usize>,
+    /// Longer side of the processing grid; 0 processes at the input size (model default: 768).
+    pub processing_resolution: Option<i64>,
+    /// Predictions per image, combined by the per-pixel median (1: no ensembling).
+    pub ensemble: usize,
+    /// Images (x members) through the UNet at once.
+    pub batch_size: usize,
+}
+
+/// The grid a batch of images is processed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProcessingGrid {
+    /// Resized size (H, W) before padding.
+    pub resized: (i64, i64),
+    /// Padding (bottom, right) to a multiple of the VAE factor.
+    pub padding: (i64, i64),
+    /// Latent size (h, w).
+    pub latent: (i64, i64),
+}
+
+/// The pipeline's result for a batch of N images.
+#[derive(Debug)]
+pub struct MarigoldOutput {
+    /// [N * T, 3, H, W] f32 in [0, 1], image-major (albedo of image 0, material of image 0, ...),
+    /// in the model's output spaces (albedo sRGB, material channels value^(1/2.2)).
+    pub prediction: Tensor,
+    /// Per-pixel MAD over the ensemble, same layout, when the ensemble has several members.
+    pub uncertainty: Option<Tensor>,
+}
+
+/// A loaded Marigold intrinsics model.
+#[derive(Debug)]
+pub struct Marigold {
+    unet: Loaded<UNet2DConditionModel>,
+    vae: Loaded<AutoencoderKL>,
+    scheduler: DdimConfig,
+    empty_text: Tensor,
+    /// Target names in latent order (`albedo`, `material`).
+    pub targets: Vec<String>,
+    /// The model's default number of DDIM steps.
+    pub default_steps: usize,
+    /// The model's default processing resolution.
+    pub default_resolution: i64,
+    /// Where the model was loaded from.
+    pub root: PathBuf,
+    device: Device,
+    kind: Kind,
+}
+
+/// The files a Marigold pipeline folder must have.
+pub fn needed_files() -> Vec<Vec<String>> {
+    let mut files = components::needed_files(&[
+        ("unet", "config.json", DIFFUSERS_WEIGHTS),
+        ("vae", "config.json", DIFFUSERS_WEIGHTS),
+        ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
+        ("scheduler", "scheduler_config.json", ""),
+    ]);
+    files.push(vec![
+        "tokenizer/vocab.json".into(),
+        "tokenizer/tokenizer.json".into(),
+    ]);
+    files
+}
+
+impl Marigold {
+    /// Loads the pipeline folder `root` (diffusers layout) onto `device` at `precision`.
+    /// `variant` prefers `*.<variant>.safetensors` weights (e.g. `fp16`).
+    pub fn load(
+        root: &Path,
+        device: Device,
+        precision: Precision,
+        variant: Option<&str>,
+    ) -> Result<Self> {
+        let index_path = root.join("model_index.json");
+        let index: ModelIndex = crate::config::read_json(&index_path)?;
+        if index.class_name != "MarigoldIntrinsicsPipeline" {
+            return Err(Error::format(
+                &index_path,
+                format!(
+                    "is a {} folder; this predictor needs a MarigoldIntrinsicsPipeline ({MARIGOLD_IID_APPEARANCE})",
+                    if index.class_name.is_empty() { "non-diffusers" } else { &index.class_name }
+                ),
+            ));
+        }
+        let targets: Vec<String> = index
+            .target_properties
+            .as_ref()
+            .and_then(|t| t["target_names"].as_array().cloned())
+            .map(|a| {
+                a.iter()
+                    .filter_map(|v| v.as_str().map(str::to_string))
+                    .collect()
+            })
+            .unwrap_or_else(|| vec!["albedo".into(), "material".into()]);
+        if targets != ["albedo", "material"] {
+            return Err(Error::format(
+                &index_path,
+                format!(
+                    "predicts {targets:?}; geoid needs the appearance model's [\"albedo\", \"material\"] ({MARIGOLD_IID_APPEARANCE})"
+                ),
+            ));
+        }
+        let unet = components::unet(&root.join("unet"), variant, device, precision)?;
+        let vae = components::vae(&root.join("vae"), variant, device, precision)?;
+        let scheduler =
+            DdimConfig::from_file(&root.join("scheduler").join("scheduler_config.json"))?;
+        let lc = vae.model.config.latent_channels;
+        let expect_in = lc * (1 + targets.len() as i64);
+        let cfg = &unet.model.config;
+        if lc != TARGET_CHANNELS
+            || cfg.in_channels != expect_in
+            || cfg.out_channels != lc * targets.len() as i64
+        {
+            return Err(Error::format(
+                &root.join("unet").join("config.json"),
+                format!(
+                    "UNet {} -> {} channels does not fit a {lc}-channel VAE and {} targets (needs {expect_in} -> {})",
+                    cfg.in_channels,
+                    cfg.out_channels,
+                    targets.len(),
+                    lc * targets.len() as i64
+                ),
+            ));
+        }
+        let empty_text = empty_prompt_embedding(root, variant)?
+            .to_device(device)
+            .to_kind(precision.kind());
+        Ok(Self {
+            unet,
+            vae,
+            scheduler,
+            empty_text,
+            targets,
+            default_steps: index.default_denoising_steps.unwrap_or(4),
+            default_resolution: index.default_processing_resolution.unwrap_or(768),
+            root: root.to_path_buf(),
+            device,
+            kind: precision.kind(),
+        })
+    }
+
+    /// The VAE's downscale factor.
+    pub fn latent_factor(&self) -> i64 {
+        self.vae.model.config.downscale_factor()
+    }
+
+    /// Latent channels of the prediction (targets x 4).
+    pub fn prediction_channels(&self) -> i64 {
+        TARGET_CHANNELS * self.targets.len() as i64
+    }
+
+    /// The processing grid of an H x W image at `resolution` (0: the input size).
+    pub fn grid(&self, h: i64, w: i64, resolution: i64) -> Result<ProcessingGrid> {
+        let resized = if resolution > 0 {
+            max_edge_size(h, w, resolution)?
+        } else {
+            (h, w)
+        };
+        let f = self.latent_factor();
+        let padding = ((f - resized.0 % f) % f, (f - resized.1 % f) % f);
+        Ok(ProcessingGrid {
+            resized,
+            padding,
+            latent: ((resized.0 + padding.0) / f, (resized.1 + padding.1) / f),
+        })
+    }
+
+    /// The resolution `opts` asks for, or the model's default.
+    pub fn resolution(&self, opts: &MarigoldOptions) -> i64 {
+        opts.processing_resolution
+            .unwrap_or(self.default_resolution)
+    }
+
+    /// Runs the pipeline on `images` [N, 3, H, W] (f32, values in [0, 1]) with initial noise
+    /// `noise` [N * E, T * 4, h, w] (image-major: the E members of image 0 first) on the
+    /// processing grid's latent size.
+    pub fn predict(
+        &self,
+        images: &Tensor,
+        noise: &Tensor,
+        opts: &MarigoldOptions,
+    ) -> Result<MarigoldOutput> {
+        tch::no_grad(|| self.predict_inner(images, noise, opts))
+    }
+
+    fn predict_inner(
+        &self,
+        images: &Tensor,
+        noise: &Tensor,
+        opts: &MarigoldOptions,
+    ) -> Result<MarigoldOutput> {
+        let size = images.size();
+        if size.len() != 4 || size[1] != 3 || size[0] == 0 {
+            return Err(Error::Input(format!(
+                "images must be [N, 3, H, W]; got {size:?}"
+            )));
+        }
+        let (n, h, w) = (size[0], size[2], size[3]);
+        let (lo, hi) = (f64::try_from(images.min())?, f64::try_from(images.max())?);
+        if !(lo >= 0.0 && hi <= 1.0) {
+            return Err(Error::Input(format!(
+                "image values must lie in [0, 1]; found [{lo}, {hi}] (NaN counts as outside)"
+            )));
+        }
+        let e = opts.ensemble.max(1) as i64;
+        let grid = self.grid(h, w, self.resolution(opts))?;
+        let t = self.targets.len() as i64;
+        let want = [n * e, t * TARGET_CHANNELS, grid.latent.0, grid.latent.1];
+        if noise.size() != want {
+            return Err(Error::Input(format!(
+                "initial noise has shape {:?}; this batch needs {want:?}",
+                noise.size()
+            )));
+        }
+        let steps = opts.steps.unwrap_or(self.default_steps);
+        let mut scheduler = DdimScheduler::new(self.scheduler.clone())?;
+        scheduler.set_timesteps(steps)?;
+        let batch = opts.batch_size.max(1) as i64;
+
+        let x = images.to_device(self.device).to_kind(Kind::Float) * 2.0 - 1.0;
+        let x = if grid.resized != (h, w) {
+            resize_antialias(&x, grid.resized.0, grid.resized.1)?
+        } else {
+            x
+        };
+        let (x, padding) = pad_to_multiple(&x, self.latent_factor())?;
+        let x = x.to_kind(self.kind);
+        let scale = self.vae.model.config.scaling_factor;
+        let image_latent = Tensor::cat(
+            &(0..n)
+                .step_by(batch as usize)
+                .map(|i| {
+                    self.vae
+                        .model
+                        .encode_mean(&x.narrow(0, i, batch.min(n - i)))
+                        * scale
+                })
+                .collect::<Vec<_>>(),
+            0,
+        )
+        .repeat_interleave_self_int(e, 0, None);
+
+        let noise = noise.to_device(self.device).to_kind(self.kind);
+        let mut decoded = Vec::new();
+        for i in (0..n * e).step_by(batch as usize) {
+            let b = batch.min(n * e - i);
+            let img_lat = image_latent.narrow(0, i, b);
+            let mut pred = noise.narrow(0, i, b);
+            let text = self.empty_text.expand([b, -1, -1], false);
+            for &ts in &scheduler.timesteps {
+                let input = Tensor::cat(&[&img_lat, &pred], 1);
+                let t_tensor = Tensor::from(ts).to_device(self.device);
+                let out = self.unet.model.forward(&input, &t_tensor, &text);
+                pred = scheduler.step(&out, ts, &pred)?;
+            }
+            let z = pred.reshape([b * t, TARGET_CHANNELS, grid.latent.0, grid.latent.1]);
+            let img = self.vae.model.decode(&(z / scale));
+            decoded.push(((img.clamp(-1.0, 1.0) + 1.0) / 2.0).to_kind(Kind::Float));
+        }
+        let prediction = unpad(&Tensor::cat(&decoded, 0), padding);
+        let (ph, pw) = grid.resized;
+        let (prediction, uncertainty) = if e > 1 {
+            let members = prediction.reshape([n, e, t, 3, ph, pw]);
+            let (median, _) = members.median_dim(1, true);
+            let mad = (&members - &median).abs().median_dim(1, false).0;
+            (
+                median.squeeze_dim(1).reshape([n * t, 3, ph, pw]),
+                Some(mad.reshape([n * t, 3, ph, pw])),
+            )
+        } else {
+            (prediction, None)
+        };
+        let back = |x: Tensor| -> Result<Tensor> {
+            let x = if (ph, pw) != (h, w) {
+                resize_bilinear(&x, h, w)?
+            } else {
+                x
+            };
+            Ok(x.to_device(Device::Cpu))
+        };
+        Ok(MarigoldOutput {
+            prediction: back(prediction)?,
+            uncertainty: uncertainty.map(back).transpose()?,
+        })
+    }
+}

@@ -1,0 +1,7 @@
+//! Predictors assembled from the models and schedulers.
+
+pub mod components;
+pub mod image_ops;
+pub mod marigold;
+pub mod noise;
+pub mod text_cache;

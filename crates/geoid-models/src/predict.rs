@@ -1,0 +1,269 @@
+//! Running a predictor over a folder of photos: images in sorted file-name order, each view's
+//! noise keyed by its name, results converted to linear intrinsic maps on the original image
+//! grid - the predictions format the consensus reads.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use geoid_core::grid::ViewGrid;
+use geoid_core::io::image::{is_image_file, linear_to_srgb, read_image, srgb_to_linear};
+use geoid_core::map::Map;
+use geoid_core::predictions::Predictions;
+use tch::Tensor;
+
+use crate::error::{Error, Result};
+use crate::pipelines::marigold::{Marigold, MarigoldOptions};
+use crate::pipelines::noise::{self, NoiseFile};
+
+/// Marigold stores its material channels as value^(1/2.2); this undoes it.
+pub const MATERIAL_GAMMA: f32 = 2.2;
+
+/// One input photo.
+#[derive(Debug, Clone)]
+pub struct InputImage {
+    /// The view's name: the file stem.
+    pub name: String,
+    /// The file.
+    pub path: PathBuf,
+}
+
+/// The images in `dir` (PNG, JPEG, EXR), sorted by file name; two files with the same stem
+/// are an error because views are named by stem.
+pub fn list_images(dir: &Path) -> Result<Vec<InputImage>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut paths: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && is_image_file(p))
+        .collect();
+    paths.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+    if paths.is_empty() {
+        return Err(Error::Input(format!(
+            "{}: no images (.png, .jpg, .jpeg, .exr) in this folder",
+            dir.display()
+        )));
+    }
+    let mut seen = HashSet::new();
+    let mut out = Vec::with_capacity(paths.len());
+    for path in paths {
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if !seen.insert(name.clone()) {
+            return Err(Error::Input(format!(
+                "{}: two images share the name '{name}'; views are named by file stem, rename one",
+                dir.display()
+            )));
+        }
+        out.push(InputImage { name, path });
+    }
+    Ok(out)
+}
+
+/// An sRGB photo as [1, 3, H, W] in [0, 1]. Gray images are repeated to three channels; EXR
+/// (linear) images are sRGB-encoded and clipped, since the predictors were trained on photos.
+pub fn image_tensor(path: &Path) -> Result<Tensor> {
+    let map = read_image(path)?;
+    let is_exr = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+    let (w, h) = (map.width as i64, map.height as i64);
+    let mut data = map.data;
+    if is_exr {
+        tracing::warn!(
+            "{}: linear EXR input, sRGB-encoded and clipped to [0, 1]",
+            path.display()
+        );
+        for v in &mut data {
+            *v = linear_to_srgb(v.clamp(0.0, 1.0));
+        }
+    }
+    if let Some(bad) = data.iter().find(|v| !v.is_finite()) {
+        return Err(Error::format(
+            path,
+            format!("holds a non-finite value ({bad})"),
+        ));
+    }
+    let t = Tensor::from_slice(&data).reshape([h, w, map.channels as i64]);
+    let t = if map.channels == 1 {
+        t.repeat([1, 1, 3])
+    } else {
+        t
+    };
+    Ok(t.permute([2, 0, 1]).unsqueeze(0).clamp(0.0, 1.0))
+}
+
+/// Where the initial noise comes from.
+pub enum NoiseSource {
+    /// Seeded per view name (and ensemble member).
+    Seeded(u64),
+    /// Read from a file.
+    File(NoiseFile),
+}
+
+impl NoiseSource {
+    /// Noise [members, C, h, w] for view `index` named `name`.
+    fn draw(&mut self, index: usize, name: &str, members: usize, shape: &[i64]) -> Result<Tensor> {
+        match self {
+            NoiseSource::Seeded(seed) => Ok(Tensor::stack(
+                &(0..members)
+                    .map(|m| noise::seeded(*seed, name, m, shape))
+                    .collect::<Vec<_>>(),
+                0,
+            )),
+            NoiseSource::File(f) => f.get(index, members, shape),
+        }
+    }
+}
+
+/// Linear albedo, roughness and metallicity maps of one view from Marigold's [2, 3, H, W]
+/// output (albedo sRGB; material R = roughness, G = metallicity, as value^(1/2.2)).
+pub fn marigold_maps(prediction: &Tensor) -> Result<[Map; 3]> {
+    let s = prediction.size();
+    let (h, w) = (s[2] as usize, s[3] as usize);
+    let hwc = |t: Tensor| -> Result<Vec<f32>> {
+        Ok(Vec::<f32>::try_from(
+            t.permute([1, 2, 0]).contiguous().flatten(0, -1),
+        )?)
+    };
+    let albedo: Vec<f32> = hwc(prediction.get(0))?
+        .into_iter()
+        .map(srgb_to_linear)
+        .collect();
+    let material = hwc(prediction.get(1))?;
+    let channel = |c: usize| -> Vec<f32> {
+        material
+            .chunks_exact(3)
+            .map(|p| p[c].powf(MATERIAL_GAMMA))
+            .collect()
+    };
+    let map = |channels, data| Map {
+        width: w,
+        height: h,
+        channels,
+        data,
+    };
+    Ok([map(3, albedo), map(1, channel(0)), map(1, channel(1))])
+}
+
+/// Runs Marigold on every image (several same-size views per batch up to
+/// `opts.batch_size`), calling `progress` after each view.
+pub fn predict_marigold(
+    model: &Marigold,
+    images: &[InputImage],
+    opts: &MarigoldOptions,
+    noise: &mut NoiseSource,
+    mut progress: impl FnMut(&str),
+) -> Result<Predictions> {
+    let members = opts.ensemble.max(1);
+    let per_batch = (opts.batch_size.max(1) / members).max(1);
+    let mut views = Vec::with_capacity(images.len());
+    let mut maps: [Vec<Map>; 3] = Default::default();
+    let mut i = 0;
+    while i < images.len() {
+        let first = image_tensor(&images[i].path)?;
+        let size = first.size();
+        let mut batch = vec![first];
+        let mut j = i + 1;
+        while j < images.len() && batch.len() < per_batch {
+            let next = image_tensor(&images[j].path)?;
+            if next.size() != size {
+                break;
+            }
+            batch.push(next);
+            j += 1;
+        }
+        let (h, w) = (size[2], size[3]);
+        let grid = model.grid(h, w, model.resolution(opts))?;
+        let shape = [model.prediction_channels(), grid.latent.0, grid.latent.1];
+        let noise = (i..j)
+            .map(|k| noise.draw(k, &images[k].name, members, &shape))
+            .collect::<Result<Vec<_>>>()?;
+        let out = model.predict(&Tensor::cat(&batch, 0), &Tensor::cat(&noise, 0), opts)?;
+        let t = model.targets.len() as i64;
+        for (b, k) in (i..j).enumerate() {
+            let [albedo, roughness, metallic] =
+                marigold_maps(&out.prediction.narrow(0, b as i64 * t, t))?;
+            maps[0].push(albedo);
+            maps[1].push(roughness);
+            maps[2].push(metallic);
+            views.push(ViewGrid::whole_image(
+                images[k].name.clone(),
+                w as u32,
+                h as u32,
+                w as usize,
+                h as usize,
+            ));
+            progress(&images[k].name);
+        }
+        i = j;
+    }
+    let [a, r, m] = maps;
+    Ok(Predictions {
+        views,
+        grids_assumed: false,
+        maps: [Some(a), Some(r), Some(m)],
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn marigold_outputs_become_linear_maps() {
+        // albedo sRGB 0.5 -> 0.2140 linear; material 0.5 -> 0.5^2.2 = 0.2176.
+        let mut v = vec![0.5f32; 2 * 3];
+        v[3] = 1.0; // material R (roughness) = 1
+        v[4] = 0.25; // material G (metallicity)
+        let t = Tensor::from_slice(&v).reshape([2, 3, 1, 1]);
+        let [albedo, rough, metal] = marigold_maps(&t).unwrap();
+        assert_eq!((albedo.channels, rough.channels, metal.channels), (3, 1, 1));
+        assert!((albedo.data[0] - 0.21404).abs() < 1e-4, "{:?}", albedo.data);
+        assert_eq!(rough.data, [1.0]);
+        assert!((metal.data[0] - 0.25f32.powf(2.2)).abs() < 1e-7);
+        assert!((metal.data[0] - 0.04736).abs() < 1e-4);
+    }
+
+    #[test]
+    fn images_are_listed_sorted_by_name_and_stems_must_be_unique() {
+        let dir = tempfile::tempdir().unwrap();
+        for n in ["b.png", "a.jpg", "c.exr", "notes.txt"] {
+            std::fs::write(dir.path().join(n), b"x").unwrap();
+        }
+        let names: Vec<String> = list_images(dir.path())
+            .unwrap()
+            .into_iter()
+            .map(|i| i.name)
+            .collect();
+        assert_eq!(names, ["a", "b", "c"]);
+        std::fs::write(dir.path().join("a.png"), b"x").unwrap();
+        let msg = list_images(dir.path()).unwrap_err().to_string();
+        assert!(msg.contains("'a'"), "{msg}");
+    }
+
+    #[test]
+    fn seeded_noise_depends_on_name_and_member_only() {
+        let a = noise::seeded(1, "img", 0, &[2, 3]);
+        assert_eq!(a.size(), [2, 3]);
+        let same = noise::seeded(1, "img", 0, &[2, 3]);
+        assert_eq!(f64::try_from((&a - same).abs().max()).unwrap(), 0.0);
+        for other in [
+            noise::seeded(2, "img", 0, &[2, 3]),
+            noise::seeded(1, "img2", 0, &[2, 3]),
+            noise::seeded(1, "img", 1, &[2, 3]),
+        ] {
+            assert!(f64::try_from((&a - other).abs().max()).unwrap() > 0.0);
+        }
+        // Roughly standard normal over many draws.
+        let big = noise::seeded(5, "x", 0, &[20000]);
+        let (m, s) = (
+            f64::try_from(big.mean(tch::Kind::Float)).unwrap(),
+            f64::try_from(big.std(true)).unwrap(),
+        );
+        assert!(
+            m.abs() < 0.03 && (s - 1.0).abs() < 0.03,
+            "mean {m}, std {s}"
+        );
+    }
+}
