@@ -58,6 +58,21 @@ enum Command {
     /// converted to linear albedo, roughness and metallicity. The output folder is what
     /// `geoid consensus` and `geoid eval` read as --predictions.
     Predict(commands::predict::Args),
+    /// Phase 3: the guided pass of the predictor, pulled towards a consensus file's targets.
+    ///
+    /// Each view is sampled again from its seeded noise; at every step from --guide-from on, the
+    /// Tweedie estimate of the clean latent is decoded, read at the view's targets, and the
+    /// latent takes one optimiser step down the weighted Huber loss (eq. 3, 4) before the DDIM
+    /// step. Defaults are the paper's: 512 px, 10 steps, Adam at lr 50, last 80 % guided,
+    /// gradient through the UNet.
+    Guide(commands::guide::Args),
+    /// The whole method: geometry -> unguided predictions -> consensus -> guided predictions
+    /// -> held-out consistency of both.
+    ///
+    /// Paper defaults: 512 px, 10 DDIM steps, Adam at lr 50 on the last 80 % of the steps,
+    /// the consensus defaults of `geoid consensus`. Each stage is skipped on a rerun when its
+    /// inputs and settings are unchanged (OUT/manifest.json), so an interrupted run resumes.
+    Run(commands::run::Args),
     /// Write a synthetic scene (geometry, perturbed predictions, true maps) with known answers.
     Synth(commands::synth::Args),
     /// Benchmarks.
@@ -97,6 +112,8 @@ fn main() -> ExitCode {
         Command::Consensus(a) => commands::consensus::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Predict(a) => commands::predict::run(a),
+        Command::Guide(a) => commands::guide::run(a),
+        Command::Run(a) => commands::run::run(a),
         Command::Synth(a) => commands::synth::run(a),
         Command::Bench(b) => commands::bench::run(b),
     };

@@ -9,6 +9,8 @@
 pub mod config;
 pub mod device;
 pub mod error;
+pub mod guidance;
+pub mod guide;
 pub mod hub;
 pub mod models;
 pub mod nn;

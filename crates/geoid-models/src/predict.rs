@@ -103,7 +103,13 @@ pub enum NoiseSource {
 
 impl NoiseSource {
     /// Noise [members, C, h, w] for view `index` named `name`.
-    fn draw(&mut self, index: usize, name: &str, members: usize, shape: &[i64]) -> Result<Tensor> {
+    pub fn draw(
+        &mut self,
+        index: usize,
+        name: &str,
+        members: usize,
+        shape: &[i64],
+    ) -> Result<Tensor> {
         match self {
             NoiseSource::Seeded(seed) => Ok(Tensor::stack(
                 &(0..members)

@@ -22,6 +22,9 @@ pub enum Bench {
     /// Seconds per UNet call and per VAE decode of the full-size SD2 configuration (random
     /// weights, no checkpoint needed); `scripts/bench-diffusion.sh` puts diffusers next to it.
     Diffusion(super::bench_diffusion::DiffusionBench),
+    /// Seconds per view of Marigold's unguided and guided passes (full-size architecture,
+    /// random weights, random targets): the cost of phase 3.
+    Guidance(super::bench_diffusion::GuidanceBench),
 }
 
 /// Options of `geoid bench consensus`.
@@ -80,6 +83,7 @@ pub fn run(b: Bench) -> Result<()> {
     match b {
         Bench::Consensus(a) => consensus(a),
         Bench::Diffusion(a) => super::bench_diffusion::run(a),
+        Bench::Guidance(a) => super::bench_diffusion::guidance(a),
     }
 }
 
@@ -104,7 +108,7 @@ fn consensus(a: ConsensusBench) -> Result<()> {
             depth_noise: a.depth_noise,
             ..Default::default()
         };
-        let [geometry, predictions, _] = super::synth::write_scene(&dir, &config, false)?;
+        let [geometry, predictions, _] = super::synth::write_scene(&dir, &config, false, false)?;
         let out = dir.join("consensus.safetensors");
         let mut summaries: Vec<Summary> = Vec::new();
         for _ in 0..a.runs {

@@ -148,3 +148,145 @@ fn report(component: &'static str, precision: &str, size: i64, batch: i64, all: 
     );
     row
 }
+
+/// Options of `geoid bench guidance`.
+#[derive(clap::Args)]
+pub struct GuidanceBench {
+    /// Image size (square, pixels): the latent is size / 8 (paper benchmark: 32x32 on CPU).
+    #[arg(long, default_value_t = 256)]
+    pub size: i64,
+    /// DDIM steps (paper: 10 for Marigold).
+    #[arg(long, default_value_t = 10)]
+    pub steps: usize,
+    /// Targets per modality (a 512 px view of a real scene gets a few thousand).
+    #[arg(long, default_value_t = 2000)]
+    pub targets: i64,
+    /// Views timed (one guided and one unguided pass each); the table shows medians.
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// cpu, cuda, cuda:N or auto.
+    #[arg(long, default_value = "auto")]
+    pub device: String,
+    /// f32, or f16 / bf16 on a GPU.
+    #[arg(long, default_value = "f32")]
+    pub precision: String,
+    /// Gradient through the UNet (the paper's) or not.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub grad_through_unet: bool,
+    /// Write the results as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct GuidanceRow {
+    size: i64,
+    latent: i64,
+    steps: usize,
+    targets_per_modality: i64,
+    precision: String,
+    grad_through_unet: bool,
+    unguided_seconds: Vec<f64>,
+    guided_seconds: Vec<f64>,
+    median_unguided_seconds: f64,
+    median_guided_seconds: f64,
+    ratio: f64,
+}
+
+/// `geoid bench guidance`: seconds per view of the unguided and the guided pass of Marigold's
+/// full-size architecture with random weights.
+pub fn guidance(a: GuidanceBench) -> Result<()> {
+    use geoid_models::guidance::{guided_sample, GuidanceConfig, ViewTargets};
+    use geoid_models::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions};
+
+    if a.runs == 0 || a.size % 8 != 0 || a.size <= 0 {
+        bail!("--runs must be at least 1 and --size a positive multiple of 8");
+    }
+    let device = parse_device(&a.device)?;
+    let precision = Precision::parse(&a.precision)?;
+    check_precision(device, precision)?;
+    tch::manual_seed(0);
+    let model = Marigold::random(device, precision)?;
+    let opts = MarigoldOptions {
+        steps: Some(a.steps),
+        processing_resolution: Some(a.size),
+        ensemble: 1,
+        batch_size: 1,
+    };
+    let scheduler = model.scheduler(a.steps)?;
+    let cfg = GuidanceConfig {
+        grad_through_unet: a.grad_through_unet,
+        ..GuidanceConfig::paper(50.0)
+    };
+    let cpu = (tch::Kind::Float, Device::Cpu);
+    let (mut unguided, mut guided) = (Vec::new(), Vec::new());
+    for run in 0..a.runs {
+        let image = Tensor::rand([1, 3, a.size, a.size], cpu);
+        let l = a.size / 8;
+        let noise = Tensor::randn([1, 8, l, l], cpu);
+        let t = Instant::now();
+        drop(model.predict(&image, &noise, &opts)?);
+        sync(device);
+        unguided.push(t.elapsed().as_secs_f64());
+
+        let t = Instant::now();
+        let (image_latent, grid) = model.image_latents(&image, a.size, 1)?;
+        let targets = vec![[3i64, 1, 1]
+            .iter()
+            .map(|&c| ViewTargets {
+                pixel: Tensor::rand([a.targets, 2], cpu) * (a.size - 1) as f64,
+                value: Tensor::rand([a.targets, c], cpu),
+                weight: Tensor::rand([a.targets], cpu) + 0.5,
+            })
+            .map(|t| ViewTargets {
+                pixel: t.pixel.to_device(device),
+                value: t.value.to_device(device),
+                weight: t.weight.to_device(device),
+            })
+            .collect::<Vec<_>>()];
+        let guided_model = MarigoldGuided {
+            model: &model,
+            image_latent,
+        };
+        let (latent, _) = guided_sample(
+            &guided_model,
+            &scheduler,
+            &noise.to_device(device),
+            &targets,
+            &cfg,
+        )?;
+        let decoded = tch::no_grad(|| model.decode(&latent));
+        drop(model.finish(decoded, grid, 1, 1, (a.size, a.size))?);
+        sync(device);
+        guided.push(t.elapsed().as_secs_f64());
+        println!(
+            "view {run}: unguided {:.2} s, guided {:.2} s",
+            unguided[run], guided[run]
+        );
+    }
+    let (mu, mg) = (median(unguided.clone()), median(guided.clone()));
+    let row = GuidanceRow {
+        size: a.size,
+        latent: a.size / 8,
+        steps: a.steps,
+        targets_per_modality: a.targets,
+        precision: a.precision.clone(),
+        grad_through_unet: a.grad_through_unet,
+        unguided_seconds: unguided,
+        guided_seconds: guided,
+        median_unguided_seconds: mu,
+        median_guided_seconds: mg,
+        ratio: mg / mu,
+    };
+    println!(
+        "{} px (latent {l}x{l}), {} steps: unguided {mu:.2} s, guided {mg:.2} s per view, ratio {:.2}",
+        a.size,
+        a.steps,
+        mg / mu,
+        l = a.size / 8
+    );
+    if let Some(path) = &a.json {
+        write_json(path, &row)?;
+    }
+    Ok(())
+}

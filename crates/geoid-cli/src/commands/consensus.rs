@@ -59,7 +59,7 @@ pub struct Settings {
     #[arg(long, default_value_t = consensus::voxels::HOLDOUT)]
     pub holdout: f64,
     /// Seed of the held-out split and of the nearest-neighbour query sample.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long = "split-seed", id = "split_seed", default_value_t = 0)]
     pub seed: u64,
     /// Relative depth tolerance of the visibility test (eq. 2).
     #[arg(long, default_value_t = consensus::visibility::EPS_VISIBILITY)]

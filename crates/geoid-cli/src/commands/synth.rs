@@ -4,9 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Result;
-use geoid_core::io::image::PngBits;
+use anyhow::{Context, Result};
+use geoid_core::io::image::{write_png, PngBits};
+use geoid_core::map::Map;
 use geoid_core::predictions::folder::FolderWriteOptions;
+use geoid_core::predictions::{Modality, Predictions};
 use geoid_core::synthetic::{generate, SyntheticConfig};
 use geoid_core::{geometry, predictions};
 
@@ -54,6 +56,10 @@ pub struct Args {
     /// OUT/truth/: one subfolder per view, EXR plus 16-bit PNG), as other tools would write them.
     #[arg(long)]
     pub folders: bool,
+    /// Also write `OUT/images/<view>.png`: "photos" of the views at the original image size (the
+    /// true albedo, sRGB-encoded), for running the predictors on the scene.
+    #[arg(long)]
+    pub photos: bool,
 }
 
 /// Runs the command.
@@ -75,13 +81,19 @@ pub fn run(a: Args) -> Result<()> {
             depth_noise: a.depth_noise,
         },
         a.folders,
+        a.photos,
     )?;
     println!("{}", a.out.display());
     Ok(())
 }
 
 /// Generates and writes a scene; returns the three file paths.
-pub fn write_scene(out: &Path, config: &SyntheticConfig, folders: bool) -> Result<[PathBuf; 3]> {
+pub fn write_scene(
+    out: &Path,
+    config: &SyntheticConfig,
+    folders: bool,
+    photos: bool,
+) -> Result<[PathBuf; 3]> {
     anyhow::ensure!(config.views >= 1, "--views must be at least 1");
     anyhow::ensure!(
         config.width >= 2
@@ -109,6 +121,42 @@ pub fn write_scene(out: &Path, config: &SyntheticConfig, folders: bool) -> Resul
         predictions::folder::write(&out.join("predictions"), &scene.predictions, &opts)?;
         predictions::folder::write(&out.join("truth"), &scene.truth, &opts)?;
     }
+    if photos {
+        write_photos(&out.join("images"), &scene.truth)?;
+    }
     pb.finish_and_clear();
     Ok(paths)
+}
+
+/// The true albedo of every view at its original image size (nearest sample of its grid),
+/// sRGB-encoded in an 8-bit PNG named by the view.
+fn write_photos(dir: &Path, truth: &Predictions) -> Result<()> {
+    let albedo = truth
+        .get(Modality::Albedo)
+        .context("the synthetic truth has albedo")?;
+    for (view, map) in truth.views.iter().zip(albedo) {
+        let (w, h) = (view.image_width as usize, view.image_height as usize);
+        let mut data = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            for x in 0..w {
+                let (u, v) = view.from_image(x as f64, y as f64);
+                let gx = (u.round().max(0.0) as usize).min(map.width - 1);
+                let gy = (v.round().max(0.0) as usize).min(map.height - 1);
+                data.extend_from_slice(map.pixel(gx, gy));
+            }
+        }
+        let photo = Map {
+            width: w,
+            height: h,
+            channels: 3,
+            data,
+        };
+        write_png(
+            &dir.join(format!("{}.png", view.name)),
+            &photo,
+            PngBits::Eight,
+            true,
+        )?;
+    }
+    Ok(())
 }

@@ -2,6 +2,7 @@
 
 pub mod atomic;
 pub mod image;
+pub mod manifest;
 pub mod npy;
 pub mod safetensors;
 pub mod views;

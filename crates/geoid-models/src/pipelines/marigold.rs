@@ -14,6 +14,7 @@ use super::image_ops::{max_edge_size, pad_to_multiple, resize_antialias, resize_
 use super::text_cache::empty_prompt_embedding;
 use crate::device::Precision;
 use crate::error::{Error, Result};
+use crate::guidance::GuidedModel;
 use crate::models::unet::UNet2DConditionModel;
 use crate::models::vae::AutoencoderKL;
 use crate::schedulers::{DdimConfig, DdimScheduler};
@@ -182,6 +183,44 @@ impl Marigold {
         })
     }
 
+    /// The full-size architecture (Marigold IID Appearance's UNet, the SD2 VAE, its scheduler)
+    /// with random weights and a random text embedding: for benchmarks, which need the shapes
+    /// and the arithmetic but no checkpoint.
+    pub fn random(device: Device, precision: Precision) -> Result<Self> {
+        use crate::models::unet::UNetConfig;
+        use crate::models::vae::VaeConfig;
+        let finish = |mut vs: tch::nn::VarStore| {
+            vs.set_kind(precision.kind());
+            vs.freeze();
+            vs
+        };
+        let unet_vs = tch::nn::VarStore::new(device);
+        let unet =
+            UNet2DConditionModel::new(unet_vs.root(), &UNetConfig::marigold_iid_appearance())?;
+        let vae_vs = tch::nn::VarStore::new(device);
+        let vae = AutoencoderKL::new(vae_vs.root(), &VaeConfig::stable_diffusion_2());
+        Ok(Self {
+            unet: Loaded {
+                model: unet,
+                vs: finish(unet_vs),
+                file: PathBuf::new(),
+            },
+            vae: Loaded {
+                model: vae,
+                vs: finish(vae_vs),
+                file: PathBuf::new(),
+            },
+            scheduler: DdimConfig::marigold(),
+            empty_text: Tensor::randn([1, 2, 1024], (precision.kind(), device)),
+            targets: vec!["albedo".into(), "material".into()],
+            default_steps: 4,
+            default_resolution: 768,
+            root: PathBuf::new(),
+            device,
+            kind: precision.kind(),
+        })
+    }
+
     /// The VAE's downscale factor.
     pub fn latent_factor(&self) -> i64 {
         self.vae.model.config.downscale_factor()
@@ -226,12 +265,16 @@ impl Marigold {
         tch::no_grad(|| self.predict_inner(images, noise, opts))
     }
 
-    fn predict_inner(
+    /// Checks `images` [N, 3, H, W] (values in [0, 1]) and brings them to the processing
+    /// grid: [-1, 1], resized (antialiased) so the longer side is `resolution`, padded by
+    /// replication to a multiple of the VAE factor. Returns the image latents [N, 4, h, w]
+    /// (VAE mean x scaling factor, in batches of `batch`) and the grid.
+    pub fn image_latents(
         &self,
         images: &Tensor,
-        noise: &Tensor,
-        opts: &MarigoldOptions,
-    ) -> Result<MarigoldOutput> {
+        resolution: i64,
+        batch: i64,
+    ) -> Result<(Tensor, ProcessingGrid)> {
         let size = images.size();
         if size.len() != 4 || size[1] != 3 || size[0] == 0 {
             return Err(Error::Input(format!(
@@ -245,8 +288,84 @@ impl Marigold {
                 "image values must lie in [0, 1]; found [{lo}, {hi}] (NaN counts as outside)"
             )));
         }
+        let grid = self.grid(h, w, resolution)?;
+        let x = images.to_device(self.device).to_kind(Kind::Float) * 2.0 - 1.0;
+        let x = if grid.resized != (h, w) {
+            resize_antialias(&x, grid.resized.0, grid.resized.1)?
+        } else {
+            x
+        };
+        let (x, _) = pad_to_multiple(&x, self.latent_factor())?;
+        let x = x.to_kind(self.kind);
+        let scale = self.vae.model.config.scaling_factor;
+        let batch = batch.max(1);
+        let latents = tch::no_grad(|| {
+            Tensor::cat(
+                &(0..n)
+                    .step_by(batch as usize)
+                    .map(|i| {
+                        self.vae
+                            .model
+                            .encode_mean(&x.narrow(0, i, batch.min(n - i)))
+                            * scale
+                    })
+                    .collect::<Vec<_>>(),
+                0,
+            )
+        });
+        Ok((latents, grid))
+    }
+
+    /// A fresh scheduler set to `steps` steps.
+    pub fn scheduler(&self, steps: usize) -> Result<DdimScheduler> {
+        let mut s = DdimScheduler::new(self.scheduler.clone())?;
+        s.set_timesteps(steps)?;
+        Ok(s)
+    }
+
+    /// The UNet's output for the prediction latent `pred` [B, T*4, h, w] next to `image_latent`
+    /// [B, 4, h, w] at timestep `t`, with the empty-prompt conditioning. Records gradients when
+    /// the caller's context does.
+    pub fn unet_output(&self, image_latent: &Tensor, pred: &Tensor, t: i64) -> Tensor {
+        let b = pred.size()[0];
+        let input = Tensor::cat(&[image_latent, &pred.to_kind(self.kind)], 1);
+        let text = self.empty_text.expand([b, -1, -1], false);
+        let t = Tensor::from(t).to_device(self.device);
+        self.unet.model.forward(&input, &t, &text)
+    }
+
+    /// Decodes prediction latents [B, T*4, h, w] to [B * T, 3, H, W] in [0, 1] on the padded
+    /// processing grid (albedo sRGB, material value^(1/2.2)), as the reference: VAE decode of
+    /// z / scaling factor, clip to [-1, 1], (x + 1) / 2. Differentiable in `pred`.
+    pub fn decode(&self, pred: &Tensor) -> Tensor {
+        let s = pred.size();
+        let t = self.targets.len() as i64;
+        let z = pred
+            .reshape([s[0] * t, TARGET_CHANNELS, s[2], s[3]])
+            .to_kind(self.kind);
+        let img = self
+            .vae
+            .model
+            .decode(&(z / self.vae.model.config.scaling_factor));
+        ((img.clamp(-1.0, 1.0) + 1.0) / 2.0).to_kind(Kind::Float)
+    }
+
+    fn predict_inner(
+        &self,
+        images: &Tensor,
+        noise: &Tensor,
+        opts: &MarigoldOptions,
+    ) -> Result<MarigoldOutput> {
+        let size = images.size();
+        let (n, h, w) = (
+            size.first().copied().unwrap_or(0),
+            size.get(2).copied().unwrap_or(0),
+            size.get(3).copied().unwrap_or(0),
+        );
+        let batch = opts.batch_size.max(1) as i64;
+        let (image_latent, grid) = self.image_latents(images, self.resolution(opts), batch)?;
         let e = opts.ensemble.max(1) as i64;
-        let grid = self.grid(h, w, self.resolution(opts))?;
+        let image_latent = image_latent.repeat_interleave_self_int(e, 0, None);
         let t = self.targets.len() as i64;
         let want = [n * e, t * TARGET_CHANNELS, grid.latent.0, grid.latent.1];
         if noise.size() != want {
@@ -255,52 +374,34 @@ impl Marigold {
                 noise.size()
             )));
         }
-        let steps = opts.steps.unwrap_or(self.default_steps);
-        let mut scheduler = DdimScheduler::new(self.scheduler.clone())?;
-        scheduler.set_timesteps(steps)?;
-        let batch = opts.batch_size.max(1) as i64;
-
-        let x = images.to_device(self.device).to_kind(Kind::Float) * 2.0 - 1.0;
-        let x = if grid.resized != (h, w) {
-            resize_antialias(&x, grid.resized.0, grid.resized.1)?
-        } else {
-            x
-        };
-        let (x, padding) = pad_to_multiple(&x, self.latent_factor())?;
-        let x = x.to_kind(self.kind);
-        let scale = self.vae.model.config.scaling_factor;
-        let image_latent = Tensor::cat(
-            &(0..n)
-                .step_by(batch as usize)
-                .map(|i| {
-                    self.vae
-                        .model
-                        .encode_mean(&x.narrow(0, i, batch.min(n - i)))
-                        * scale
-                })
-                .collect::<Vec<_>>(),
-            0,
-        )
-        .repeat_interleave_self_int(e, 0, None);
-
+        let scheduler = self.scheduler(opts.steps.unwrap_or(self.default_steps))?;
         let noise = noise.to_device(self.device).to_kind(self.kind);
         let mut decoded = Vec::new();
         for i in (0..n * e).step_by(batch as usize) {
             let b = batch.min(n * e - i);
             let img_lat = image_latent.narrow(0, i, b);
             let mut pred = noise.narrow(0, i, b);
-            let text = self.empty_text.expand([b, -1, -1], false);
             for &ts in &scheduler.timesteps {
-                let input = Tensor::cat(&[&img_lat, &pred], 1);
-                let t_tensor = Tensor::from(ts).to_device(self.device);
-                let out = self.unet.model.forward(&input, &t_tensor, &text);
+                let out = self.unet_output(&img_lat, &pred, ts);
                 pred = scheduler.step(&out, ts, &pred)?;
             }
-            let z = pred.reshape([b * t, TARGET_CHANNELS, grid.latent.0, grid.latent.1]);
-            let img = self.vae.model.decode(&(z / scale));
-            decoded.push(((img.clamp(-1.0, 1.0) + 1.0) / 2.0).to_kind(Kind::Float));
+            decoded.push(self.decode(&pred));
         }
-        let prediction = unpad(&Tensor::cat(&decoded, 0), padding);
+        self.finish(Tensor::cat(&decoded, 0), grid, n, e, (h, w))
+    }
+
+    /// From decoded maps [N * E * T, 3, H', W'] on the padded grid to the output: unpad, median
+    /// over the ensemble (with its MAD), resize back to (h, w), on the CPU.
+    pub fn finish(
+        &self,
+        decoded: Tensor,
+        grid: ProcessingGrid,
+        n: i64,
+        e: i64,
+        (h, w): (i64, i64),
+    ) -> Result<MarigoldOutput> {
+        let t = self.targets.len() as i64;
+        let prediction = unpad(&decoded, grid.padding);
         let (ph, pw) = grid.resized;
         let (prediction, uncertainty) = if e > 1 {
             let members = prediction.reshape([n, e, t, 3, ph, pw]);
@@ -325,5 +426,46 @@ impl Marigold {
             prediction: back(prediction)?,
             uncertainty: uncertainty.map(back).transpose()?,
         })
+    }
+}
+
+/// Marigold as a [`GuidedModel`]: one batch of views with their image latents; maps are the
+/// linear albedo, roughness and metallicity on the padded processing grid (the target sets in
+/// that order).
+pub struct MarigoldGuided<'a> {
+    /// The model.
+    pub model: &'a Marigold,
+    /// Image latents [B, 4, h, w].
+    pub image_latent: Tensor,
+}
+
+/// sRGB decoding (IEC 61966-2-1), differentiable.
+fn srgb_to_linear(x: &Tensor) -> Tensor {
+    let low = x / 12.92;
+    let high = ((x + 0.055) / 1.055).clamp_min(0.0).pow_tensor_scalar(2.4);
+    low.where_self(&x.le(0.04045), &high)
+}
+
+impl GuidedModel for MarigoldGuided<'_> {
+    fn output(&self, x: &Tensor, t: i64) -> Tensor {
+        self.model.unet_output(&self.image_latent, x, t)
+    }
+
+    fn maps(&self, x0: &Tensor) -> Vec<Tensor> {
+        let b = x0.size()[0];
+        let t = self.model.targets.len() as i64;
+        let dec = self.model.decode(x0);
+        let s = dec.size();
+        let dec = dec.reshape([b, t, 3, s[2], s[3]]);
+        let albedo = srgb_to_linear(&dec.select(1, 0));
+        let material = dec.select(1, 1);
+        let gamma = f64::from(crate::predict::MATERIAL_GAMMA);
+        let channel = |c: i64| {
+            material
+                .narrow(1, c, 1)
+                .clamp_min(0.0)
+                .pow_tensor_scalar(gamma)
+        };
+        vec![albedo, channel(0), channel(1)]
     }
 }

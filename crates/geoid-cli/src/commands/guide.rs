@@ -1,0 +1,180 @@
+//! `geoid guide`: phase 3 alone - the guided pass of the predictor over the views of a
+//! consensus file.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use geoid_core::consensus::file as consensus_file;
+use geoid_models::guidance::{GuidanceConfig, OptimizerKind, GUIDE_FROM};
+use geoid_models::guide::guide_marigold;
+use geoid_models::pipelines::marigold::MarigoldOptions;
+use serde::Serialize;
+
+use super::predict::{write_predictions, ModelArgs};
+use crate::inputs::{check_output, write_json};
+use crate::progress::bar;
+
+/// The paper's settings for Marigold (appendix A): 512 px, 10 DDIM steps, Adam at lr 50.
+pub const PAPER_RESOLUTION: i64 = 512;
+/// DDIM steps of the paper's Marigold runs.
+pub const PAPER_STEPS: usize = 10;
+/// Learning rate of the paper's Marigold runs.
+pub const PAPER_LR_MARIGOLD: f64 = 50.0;
+
+/// The latent update.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Optimizer {
+    /// Adam (betas 0.9, 0.999), moments kept over the view's trajectory: the paper's.
+    Adam,
+    /// x <- x - lr * grad (eq. 4 as written).
+    Sgd,
+}
+
+/// Guidance settings (shared with `geoid run`).
+#[derive(clap::Args, Clone)]
+pub struct GuideArgs {
+    /// The latent update.
+    #[arg(long, value_enum, default_value = "adam")]
+    pub optimizer: Optimizer,
+    /// Learning rate (paper: 50 for Marigold).
+    #[arg(long, default_value_t = PAPER_LR_MARIGOLD)]
+    pub lr: f64,
+    /// Share of the steps left unguided at the start (paper: guidance on the last 80 %).
+    #[arg(long, default_value_t = GUIDE_FROM)]
+    pub guide_from: f64,
+    /// Backpropagate through the UNet (true) or treat its output as a constant (false).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub grad_through_unet: bool,
+}
+
+impl GuideArgs {
+    /// The sampler's config.
+    pub fn config(&self) -> Result<GuidanceConfig> {
+        if !(0.0..=1.0).contains(&self.guide_from) {
+            bail!("--guide-from {} must lie in [0, 1]", self.guide_from);
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            bail!("--lr {} must be a positive number", self.lr);
+        }
+        Ok(GuidanceConfig {
+            optimizer: match self.optimizer {
+                Optimizer::Adam => OptimizerKind::Adam,
+                Optimizer::Sgd => OptimizerKind::Sgd,
+            },
+            lr: self.lr,
+            guide_from: self.guide_from,
+            grad_through_unet: self.grad_through_unet,
+        })
+    }
+}
+
+/// Writes OUT like `geoid predict` does, plus OUT/guide.json (settings, per-view target
+/// counts and the loss at every guided step).
+#[derive(clap::Args)]
+pub struct Args {
+    /// The consensus file (`geoid consensus` output).
+    #[arg(long, value_name = "FILE")]
+    pub consensus: PathBuf,
+    /// Folder of the photos the consensus was made from.
+    #[arg(long, value_name = "DIR")]
+    pub images: PathBuf,
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[command(flatten)]
+    pub guide: GuideArgs,
+}
+
+#[derive(Serialize)]
+struct ViewReport {
+    name: String,
+    targets_albedo: usize,
+    targets_roughness: usize,
+    targets_metallic: usize,
+    losses: Vec<f64>,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    weights: String,
+    consensus: String,
+    steps: usize,
+    processing_resolution: i64,
+    optimizer: String,
+    lr: f64,
+    guide_from: f64,
+    grad_through_unet: bool,
+    device: String,
+    seconds_load: f64,
+    seconds_guide: f64,
+    seconds_per_view: f64,
+    views: Vec<ViewReport>,
+}
+
+/// Runs the command.
+pub fn run(a: Args) -> Result<()> {
+    check_output(&a.out, &[&a.images, &a.consensus])?;
+    let cfg = a.guide.config()?;
+    let png = a.model.png()?;
+    let consensus = consensus_file::read(&a.consensus)?;
+    let mut l = a.model.load(&a.images)?;
+    let opts = MarigoldOptions {
+        steps: Some(a.model.steps.unwrap_or(PAPER_STEPS)),
+        processing_resolution: Some(a.model.resolution.unwrap_or(PAPER_RESOLUTION)),
+        ensemble: 1,
+        batch_size: 1,
+    };
+    let t0 = Instant::now();
+    let pb = bar(l.images.len() as u64, "guided pass");
+    let (preds, views) = guide_marigold(
+        &l.model,
+        &l.images,
+        &consensus,
+        &opts,
+        &cfg,
+        &mut l.noise,
+        |v| {
+            pb.set_message(format!("guided pass ({})", v.name));
+            pb.inc(1);
+        },
+    )?;
+    pb.finish_and_clear();
+    let seconds_guide = t0.elapsed().as_secs_f64();
+    write_predictions(&a.out, &preds, png)?;
+    let n = views.len().max(1);
+    let summary = Summary {
+        weights: l.root.display().to_string(),
+        consensus: a.consensus.display().to_string(),
+        steps: opts.steps.unwrap_or(PAPER_STEPS),
+        processing_resolution: opts.processing_resolution.unwrap_or(PAPER_RESOLUTION),
+        optimizer: format!("{:?}", cfg.optimizer),
+        lr: cfg.lr,
+        guide_from: cfg.guide_from,
+        grad_through_unet: cfg.grad_through_unet,
+        device: l.device.clone(),
+        seconds_load: l.seconds_load,
+        seconds_guide,
+        seconds_per_view: seconds_guide / n as f64,
+        views: views
+            .into_iter()
+            .map(|v| ViewReport {
+                name: v.name,
+                targets_albedo: v.targets[0],
+                targets_roughness: v.targets[1],
+                targets_metallic: v.targets[2],
+                losses: v.log.iter().filter_map(|s| s.loss).collect(),
+            })
+            .collect(),
+    };
+    write_json(&a.out.join("guide.json"), &summary)?;
+    eprintln!(
+        "{} views guided in {seconds_guide:.1} s ({:.2} s per view); predictions in {}",
+        summary.views.len(),
+        summary.seconds_per_view,
+        a.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,365 @@
+//! `geoid run`: the whole method as one command - geometry, unguided predictions, consensus,
+//! guided predictions, evaluation of both on the held-out voxels. Every stage records a
+//! fingerprint of its inputs and settings in OUT/manifest.json and is skipped on a rerun when
+//! that is unchanged and its outputs are there, so an interrupted run resumes.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use geoid_core::consensus::{self, file as consensus_file};
+use geoid_core::evaluation::consistency::{consistency, VoxelSet};
+use geoid_core::geometry::{self, Geometry};
+use geoid_core::io::manifest::{Fingerprint, Manifest};
+use geoid_core::rng::SplitMix64;
+use geoid_models::guide::guide_marigold;
+use geoid_models::hub;
+use geoid_models::pipelines::marigold::{self, MarigoldOptions};
+use geoid_models::predict::{list_images, predict_marigold, InputImage};
+use serde::Serialize;
+
+use super::consensus::Settings;
+use super::guide::{GuideArgs, PAPER_RESOLUTION, PAPER_STEPS};
+use super::predict::{write_predictions, Loaded, ModelArgs};
+use crate::inputs::{check_output, read_geometry, read_predictions, write_json};
+use crate::progress::{bar, spinner};
+
+/// Writes OUT/geometry.safetensors (the views used), OUT/unguided/ and OUT/guided/ (per-view
+/// EXR + PNG and predictions.safetensors), OUT/consensus.safetensors (+ .json),
+/// OUT/summary.json (settings, MAD unguided vs guided per modality, counts, seconds per stage)
+/// and OUT/manifest.json (what each stage was computed from).
+#[derive(clap::Args)]
+pub struct Args {
+    /// Folder of photos of one scene (.png, .jpg, .jpeg), each view named by its file stem.
+    #[arg(value_name = "IMAGES")]
+    pub images: PathBuf,
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Geometry of the views: geometry.safetensors, a VGGT predictions.npz or a COLMAP model
+    /// folder, with views named by image stem (VGGT inside geoid is the next issue).
+    #[arg(long, value_name = "FILE|DIR")]
+    pub geometry: PathBuf,
+    /// Use V of the images, drawn with --view-seed (default: all).
+    #[arg(long, value_name = "V")]
+    pub views: Option<usize>,
+    /// Seed of the view draw.
+    #[arg(long, default_value_t = 0)]
+    pub view_seed: u64,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[command(flatten)]
+    pub guide: GuideArgs,
+    #[command(flatten)]
+    pub consensus: Settings,
+}
+
+#[derive(Serialize)]
+struct ModalityRow {
+    unguided_mad: f64,
+    guided_mad: f64,
+    change_percent: f64,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    views: Vec<String>,
+    weights: String,
+    steps: usize,
+    processing_resolution: i64,
+    optimizer: String,
+    lr: f64,
+    guide_from: f64,
+    grad_through_unet: bool,
+    seed: u64,
+    voxels: usize,
+    heldout_voxels: usize,
+    voxels_scored: usize,
+    consistency: BTreeMap<String, ModalityRow>,
+    seconds: BTreeMap<String, f64>,
+    skipped: Vec<String>,
+}
+
+/// The images to use: all, or V drawn with the seed (sorted by name again).
+fn select(images: Vec<InputImage>, views: Option<usize>, seed: u64) -> Result<Vec<InputImage>> {
+    let Some(v) = views else { return Ok(images) };
+    if v < 2 {
+        bail!("--views {v}: the consensus needs at least 2 views");
+    }
+    if v >= images.len() {
+        return Ok(images);
+    }
+    let mut picked = SplitMix64::new(seed).choose(images.len(), v);
+    picked.sort_unstable();
+    Ok(picked.into_iter().map(|i| images[i].clone()).collect())
+}
+
+/// The geometry of exactly `images`, by name.
+fn geometry_of(g: Geometry, images: &[InputImage], source: &Path) -> Result<Geometry> {
+    let idx = images
+        .iter()
+        .map(|img| {
+            g.views
+                .iter()
+                .position(|v| v.name == img.name)
+                .with_context(|| {
+                    format!(
+                        "{}: no view named '{}' (views are matched to images by file stem)",
+                        source.display(),
+                        img.name
+                    )
+                })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(g.select(&idx))
+}
+
+/// The model, loaded on first use.
+fn ensure_loaded<'a>(
+    loaded: &'a mut Option<Loaded>,
+    args: &ModelArgs,
+    images: &Path,
+) -> Result<&'a mut Loaded> {
+    if loaded.is_none() {
+        *loaded = Some(args.load(images)?);
+    }
+    loaded.as_mut().context("the model is loaded")
+}
+
+struct Stages {
+    manifest: Manifest,
+    out: PathBuf,
+    seconds: BTreeMap<String, f64>,
+    skipped: Vec<String>,
+}
+
+impl Stages {
+    /// Runs `f` unless `stage` is done with `key`; records it after.
+    fn run(
+        &mut self,
+        stage: &str,
+        key: &str,
+        outputs: &[&str],
+        f: impl FnOnce(&Path) -> Result<()>,
+    ) -> Result<()> {
+        if self.manifest.is_done(stage, key) {
+            tracing::info!("{stage}: unchanged, skipped");
+            self.skipped.push(stage.to_string());
+            self.seconds.insert(stage.to_string(), 0.0);
+            return Ok(());
+        }
+        let t = Instant::now();
+        f(&self.out).with_context(|| format!("stage {stage}"))?;
+        let s = t.elapsed().as_secs_f64();
+        self.manifest.record(stage, key, outputs, s)?;
+        self.seconds.insert(stage.to_string(), s);
+        Ok(())
+    }
+}
+
+/// Runs the command.
+pub fn run(a: Args) -> Result<()> {
+    check_output(&a.out, &[&a.images, &a.geometry])?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let cfg = a.guide.config()?;
+    let png = a.model.png()?;
+    let images = select(list_images(&a.images)?, a.views, a.view_seed)?;
+    let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
+    let steps = a.model.steps.unwrap_or(PAPER_STEPS);
+    let resolution = a.model.resolution.unwrap_or(PAPER_RESOLUTION);
+    let opts = MarigoldOptions {
+        steps: Some(steps),
+        processing_resolution: Some(resolution),
+        ensemble: 1,
+        batch_size: 1,
+    };
+    let mut stages = Stages {
+        manifest: Manifest::load(&a.out.join("manifest.json"))?,
+        out: a.out.clone(),
+        seconds: BTreeMap::new(),
+        skipped: Vec::new(),
+    };
+
+    let mut fp_images = Fingerprint::new();
+    for img in &images {
+        fp_images.str(&img.name).path(&img.path)?;
+    }
+    let mut fp_model = Fingerprint::new();
+    fp_model
+        .str(&a.model.weights)
+        .str(a.model.variant.as_deref().unwrap_or(""))
+        .str(&format!(
+            "{steps} {resolution} {} {:?} {}",
+            a.model.seed, a.model.noise, a.model.precision
+        ));
+    if let Some(n) = &a.model.noise {
+        fp_model.path(n)?;
+    }
+    // The model's own files (configs and weights), not whatever else its folder holds (the
+    // cached text embedding is written there on first use).
+    let root = hub::resolve(&a.model.weights, &marigold::needed_files())?;
+    for alternatives in marigold::needed_files() {
+        for f in alternatives
+            .iter()
+            .map(|f| root.join(f))
+            .filter(|f| f.is_file())
+        {
+            fp_model.str(&f.to_string_lossy()).path(&f)?;
+        }
+    }
+
+    // Geometry: the views used, by name.
+    let geometry_key = Fingerprint::new()
+        .path(&a.geometry)?
+        .str(&names.join("\n"))
+        .hex();
+    let geometry_in = a.geometry.clone();
+    stages.run(
+        "geometry",
+        &geometry_key,
+        &["geometry.safetensors"],
+        |out| {
+            let pb = spinner("geometry");
+            let g = geometry_of(read_geometry(&geometry_in, None)?, &images, &geometry_in)?;
+            geometry::file::write(&out.join("geometry.safetensors"), &g)?;
+            pb.finish_and_clear();
+            Ok(())
+        },
+    )?;
+
+    // The model is loaded once, and only when a pass has to run.
+    let mut loaded: Option<Loaded> = None;
+
+    let unguided_key = Fingerprint::new()
+        .str(&fp_images.hex())
+        .str(&fp_model.hex())
+        .hex();
+    stages.run(
+        "unguided",
+        &unguided_key,
+        &["unguided/predictions.safetensors"],
+        |out| {
+            let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
+            let pb = bar(images.len() as u64, "unguided pass");
+            let p = predict_marigold(&l.model, &images, &opts, &mut l.noise, |name| {
+                pb.set_message(format!("unguided pass ({name})"));
+                pb.inc(1);
+            })?;
+            pb.finish_and_clear();
+            write_predictions(&out.join("unguided"), &p, png)
+        },
+    )?;
+
+    let settings = &a.consensus;
+    let consensus_key = Fingerprint::new()
+        .path(&a.out.join("geometry.safetensors"))?
+        .path(&a.out.join("unguided/predictions.safetensors"))?
+        .str(&format!("{:?}", settings.config()))
+        .hex();
+    stages.run(
+        "consensus",
+        &consensus_key,
+        &["consensus.safetensors"],
+        |out| {
+            let pb = spinner("consensus");
+            let g = geometry::file::read(&out.join("geometry.safetensors"))?;
+            let p = read_predictions(&out.join("unguided/predictions.safetensors"))?
+                .matched_to(&g.views, &out.join("unguided"))?;
+            let mut c = consensus::run_with_progress(g, &p, &settings.config(), &mut |s| {
+                pb.set_message(s.to_string())
+            })?;
+            let path = out.join("consensus.safetensors");
+            consensus_file::write(&path, &c)?;
+            c.summary.peak_rss_bytes = crate::inputs::peak_rss_bytes();
+            consensus_file::write_summary(&path, &c.summary)?;
+            pb.finish_and_clear();
+            Ok(())
+        },
+    )?;
+
+    let guided_key = Fingerprint::new()
+        .path(&a.out.join("consensus.safetensors"))?
+        .str(&fp_images.hex())
+        .str(&fp_model.hex())
+        .str(&format!("{cfg:?}"))
+        .hex();
+    stages.run(
+        "guided",
+        &guided_key,
+        &["guided/predictions.safetensors"],
+        |out| {
+            let c = consensus_file::read(&out.join("consensus.safetensors"))?;
+            let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
+            let pb = bar(images.len() as u64, "guided pass");
+            let (p, _) = guide_marigold(&l.model, &images, &c, &opts, &cfg, &mut l.noise, |v| {
+                pb.set_message(format!("guided pass ({})", v.name));
+                pb.inc(1);
+            })?;
+            pb.finish_and_clear();
+            write_predictions(&out.join("guided"), &p, png)
+        },
+    )?;
+
+    // Evaluation is cheap: always run.
+    let t = Instant::now();
+    let c = consensus_file::read(&a.out.join("consensus.safetensors"))?;
+    let score = |dir: &str| -> Result<_> {
+        let path = a.out.join(dir).join("predictions.safetensors");
+        let p = read_predictions(&path)?.matched_to(&c.views, &path)?;
+        Ok(consistency(&c, &p, VoxelSet::Heldout)?)
+    };
+    let (before, after) = (score("unguided")?, score("guided")?);
+    stages
+        .seconds
+        .insert("evaluation".into(), t.elapsed().as_secs_f64());
+    let rows: BTreeMap<String, ModalityRow> = before
+        .modalities
+        .iter()
+        .filter_map(|(m, b)| {
+            after.modalities.get(m).map(|g| {
+                (
+                    m.clone(),
+                    ModalityRow {
+                        unguided_mad: b.mad,
+                        guided_mad: g.mad,
+                        change_percent: 100.0 * (g.mad - b.mad) / b.mad.max(f64::MIN_POSITIVE),
+                    },
+                )
+            })
+        })
+        .collect();
+    println!(
+        "{:<10} {:>12} {:>12} {:>9}",
+        "modality", "unguided MAD", "guided MAD", "change"
+    );
+    for (m, r) in &rows {
+        println!(
+            "{m:<10} {:>12.5} {:>12.5} {:>8.1}%",
+            r.unguided_mad, r.guided_mad, r.change_percent
+        );
+    }
+    let summary = Summary {
+        views: names,
+        weights: a.model.weights.clone(),
+        steps,
+        processing_resolution: resolution,
+        optimizer: format!("{:?}", cfg.optimizer),
+        lr: cfg.lr,
+        guide_from: cfg.guide_from,
+        grad_through_unet: cfg.grad_through_unet,
+        seed: a.model.seed,
+        voxels: c.len(),
+        heldout_voxels: c.heldout.iter().filter(|&&h| h).count(),
+        voxels_scored: after.voxels_scored,
+        consistency: rows,
+        seconds: stages.seconds,
+        skipped: stages.skipped,
+    };
+    write_json(&a.out.join("summary.json"), &summary)?;
+    eprintln!(
+        "outputs in {}: guided/, unguided/, consensus.safetensors, summary.json",
+        a.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,210 @@
+//! `geoid run` end to end on a small synthetic scene with the tiny random Marigold model: every
+//! file is written, a rerun skips every stage, and a run killed in the guided stage resumes
+//! there without redoing the earlier ones.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn geoid(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_geoid"))
+        .args(args)
+        .output()
+        .expect("geoid runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = geoid(args);
+    assert!(
+        out.status.success(),
+        "geoid {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &to.join(e.file_name()));
+        } else {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+/// A 4-view synthetic scene with photos (64 x 48) and a private copy of the tiny model.
+fn scene(d: &Path) -> PathBuf {
+    ok(&[
+        "synth",
+        "--out",
+        d.to_str().unwrap(),
+        "--views",
+        "4",
+        "--width",
+        "32",
+        "--height",
+        "24",
+        "--pred-width",
+        "64",
+        "--pred-height",
+        "48",
+        "--photos",
+    ]);
+    let model = d.join("model");
+    copy_dir(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../geoid-models/tests/fixtures/marigold-tiny/model"),
+        &model,
+    );
+    model
+}
+
+fn run_args<'a>(d: &'a Path, out: &'a str, model: &'a str, steps: &'a str) -> Vec<String> {
+    let p = |n: &str| d.join(n).to_str().unwrap().to_string();
+    [
+        "-q",
+        "run",
+        &p("images"),
+        "--out",
+        out,
+        "--geometry",
+        &p("geometry.safetensors"),
+        "--weights",
+        model,
+        "--resolution",
+        "32",
+        "--steps",
+        steps,
+        "--device",
+        "cpu",
+        "--lr",
+        "0.5",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+fn skipped(out: &Path) -> Vec<String> {
+    summary(out)["skipped"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_str().unwrap().to_string())
+        .collect()
+}
+
+fn mtime(p: &Path) -> std::time::SystemTime {
+    std::fs::metadata(p).unwrap().modified().unwrap()
+}
+
+#[test]
+fn run_writes_everything_and_a_rerun_skips_every_stage() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let model = scene(d);
+    let out = d.join("run");
+    let args = run_args(d, out.to_str().unwrap(), model.to_str().unwrap(), "3");
+    let table = ok(&strs(&args));
+    assert!(
+        table.contains("albedo") && table.contains("guided MAD"),
+        "{table}"
+    );
+    for f in [
+        "geometry.safetensors",
+        "consensus.safetensors",
+        "consensus.json",
+        "unguided/predictions.safetensors",
+        "guided/predictions.safetensors",
+        "guided/img_000/albedo.exr",
+        "guided/img_000/albedo.png",
+        "guided/img_003/metallic.exr",
+        "summary.json",
+        "manifest.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let s = summary(&out);
+    assert_eq!(s["views"].as_array().unwrap().len(), 4);
+    assert_eq!(s["steps"], 3);
+    assert!(s["voxels"].as_u64().unwrap() > 50, "{s}");
+    assert!(s["voxels_scored"].as_u64().unwrap() > 10, "{s}");
+    for m in ["albedo", "roughness", "metallic"] {
+        let row = &s["consistency"][m];
+        assert!(row["unguided_mad"].as_f64().unwrap() > 0.0, "{s}");
+        assert!(row["guided_mad"].as_f64().unwrap() > 0.0, "{s}");
+    }
+    assert!(skipped(&out).is_empty());
+
+    let before = mtime(&out.join("guided/predictions.safetensors"));
+    ok(&strs(&args));
+    assert_eq!(
+        skipped(&out),
+        ["geometry", "unguided", "consensus", "guided"]
+    );
+    assert_eq!(mtime(&out.join("guided/predictions.safetensors")), before);
+
+    // A changed guidance setting reruns the guided stage only.
+    let mut changed = args.clone();
+    changed.extend(["--optimizer".to_string(), "sgd".to_string()]);
+    ok(&strs(&changed));
+    assert_eq!(skipped(&out), ["geometry", "unguided", "consensus"]);
+}
+
+#[test]
+fn a_run_killed_in_the_guided_stage_resumes_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let model = scene(d);
+    let out = d.join("run");
+    // Many steps, so that the guided stage lasts long enough to be interrupted.
+    let args = run_args(d, out.to_str().unwrap(), model.to_str().unwrap(), "20");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_geoid"))
+        .args(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let manifest = out.join("manifest.json");
+    let start = Instant::now();
+    loop {
+        let text = std::fs::read_to_string(&manifest).unwrap_or_default();
+        if text.contains("\"consensus\"") {
+            break;
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before its consensus stage"
+        );
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no consensus stage after 2 minutes"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run finished before it could be interrupted in the guided stage"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!out.join("summary.json").exists());
+    let unguided = mtime(&out.join("unguided/predictions.safetensors"));
+    ok(&strs(&args));
+    assert_eq!(skipped(&out), ["geometry", "unguided", "consensus"]);
+    assert_eq!(
+        mtime(&out.join("unguided/predictions.safetensors")),
+        unguided
+    );
+    assert!(out.join("guided/predictions.safetensors").is_file());
+}

@@ -1,0 +1,215 @@
+//! The stage manifest of a run: for every finished stage, a fingerprint of its inputs and
+//! settings and the outputs it wrote. A rerun skips a stage whose fingerprint is unchanged and
+//! whose outputs are all there, so an interrupted run resumes from its finished stages.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufReader, Read};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::io::atomic::write_bytes_atomic;
+
+/// Files up to this size are fingerprinted by content; larger ones (model weights, big
+/// geometry) by size and modification time, which is what changes when they are replaced.
+pub const CONTENT_HASH_LIMIT: u64 = 256 << 20;
+
+/// A 64-bit FNV-1a fingerprint, stable across builds and platforms.
+#[derive(Clone, Debug)]
+pub struct Fingerprint(u64);
+
+impl Default for Fingerprint {
+    fn default() -> Self {
+        Fingerprint(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fingerprint {
+    /// An empty fingerprint.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds bytes.
+    pub fn bytes(&mut self, data: &[u8]) -> &mut Self {
+        for &b in data {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        self
+    }
+
+    /// Adds a string, length-prefixed so that ("ab", "c") and ("a", "bc") differ.
+    pub fn str(&mut self, s: &str) -> &mut Self {
+        self.bytes(&(s.len() as u64).to_le_bytes())
+            .bytes(s.as_bytes())
+    }
+
+    /// Adds a file (content, or size and mtime above [`CONTENT_HASH_LIMIT`]) or a folder (its
+    /// entries' names and fingerprints, sorted, recursively).
+    pub fn path(&mut self, path: &Path) -> Result<&mut Self> {
+        let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+        if meta.is_dir() {
+            let mut entries: Vec<PathBuf> = std::fs::read_dir(path)
+                .map_err(|e| Error::io(path, e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .collect();
+            entries.sort();
+            self.str("dir");
+            for e in entries {
+                let name = e
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                self.str(&name);
+                self.path(&e)?;
+            }
+        } else if meta.len() > CONTENT_HASH_LIMIT {
+            let mtime = meta
+                .modified()
+                .ok()
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                .map_or(0, |d| d.as_nanos());
+            self.str("large")
+                .bytes(&meta.len().to_le_bytes())
+                .bytes(&mtime.to_le_bytes());
+        } else {
+            let mut r = BufReader::new(File::open(path).map_err(|e| Error::io(path, e))?);
+            let mut buf = vec![0u8; 1 << 16];
+            self.str("file");
+            loop {
+                let n = r.read(&mut buf).map_err(|e| Error::io(path, e))?;
+                if n == 0 {
+                    break;
+                }
+                self.bytes(&buf[..n]);
+            }
+        }
+        Ok(self)
+    }
+
+    /// The fingerprint as 16 hex digits.
+    pub fn hex(&self) -> String {
+        format!("{:016x}", self.0)
+    }
+}
+
+/// One finished stage.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct StageRecord {
+    /// Fingerprint of its inputs and settings.
+    pub key: String,
+    /// Its outputs, relative to the run folder.
+    pub outputs: Vec<String>,
+    /// Seconds it took.
+    pub seconds: f64,
+}
+
+/// The manifest file of a run folder.
+#[derive(Debug)]
+pub struct Manifest {
+    path: PathBuf,
+    /// Finished stages by name.
+    pub stages: BTreeMap<String, StageRecord>,
+}
+
+impl Manifest {
+    /// Reads `path`, or starts empty when it does not exist. An unreadable manifest is set
+    /// aside with a warning: it only costs recomputation.
+    pub fn load(path: &Path) -> Result<Self> {
+        let stages = match std::fs::read_to_string(path) {
+            Ok(text) => serde_json::from_str(&text).unwrap_or_else(|e| {
+                tracing::warn!(
+                    "{}: unreadable ({e}); every stage runs again",
+                    path.display()
+                );
+                BTreeMap::new()
+            }),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => BTreeMap::new(),
+            Err(e) => return Err(Error::io(path, e)),
+        };
+        Ok(Self {
+            path: path.to_path_buf(),
+            stages,
+        })
+    }
+
+    /// Whether `stage` finished with this `key` and all its outputs are still there.
+    pub fn is_done(&self, stage: &str, key: &str) -> bool {
+        let root = self.path.parent().unwrap_or(Path::new("."));
+        self.stages
+            .get(stage)
+            .is_some_and(|r| r.key == key && r.outputs.iter().all(|o| root.join(o).exists()))
+    }
+
+    /// Records a finished stage and writes the manifest (atomically).
+    pub fn record(&mut self, stage: &str, key: &str, outputs: &[&str], seconds: f64) -> Result<()> {
+        self.stages.insert(
+            stage.to_string(),
+            StageRecord {
+                key: key.to_string(),
+                outputs: outputs.iter().map(|s| s.to_string()).collect(),
+                seconds,
+            },
+        );
+        let text = serde_json::to_string_pretty(&self.stages)
+            .map_err(|e| Error::input(format!("manifest: {e}")))?;
+        write_bytes_atomic(&self.path, text.as_bytes())
+    }
+
+    /// Forgets `stage` (its inputs changed upstream).
+    pub fn forget(&mut self, stage: &str) {
+        self.stages.remove(stage);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fnv1a_of_known_strings() {
+        // FNV-1a 64 test vectors: "" -> cbf29ce484222325, "a" -> af63dc4c8601ec8c.
+        assert_eq!(Fingerprint::new().hex(), "cbf29ce484222325");
+        assert_eq!(Fingerprint::new().bytes(b"a").hex(), "af63dc4c8601ec8c");
+        let (mut a, mut b) = (Fingerprint::new(), Fingerprint::new());
+        a.str("ab").str("c");
+        b.str("a").str("bc");
+        assert_ne!(a.hex(), b.hex());
+    }
+
+    #[test]
+    fn folders_are_fingerprinted_by_names_and_contents() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("x.txt"), "one").unwrap();
+        let fp = |p: &Path| Fingerprint::new().path(p).unwrap().hex();
+        let first = fp(dir.path());
+        assert_eq!(first, fp(dir.path()));
+        std::fs::write(dir.path().join("x.txt"), "two").unwrap();
+        let second = fp(dir.path());
+        assert_ne!(first, second);
+        std::fs::rename(dir.path().join("x.txt"), dir.path().join("y.txt")).unwrap();
+        assert_ne!(second, fp(dir.path()));
+        assert!(Fingerprint::new().path(&dir.path().join("absent")).is_err());
+    }
+
+    #[test]
+    fn a_stage_is_done_only_with_its_key_and_outputs() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("manifest.json");
+        let mut m = Manifest::load(&path).unwrap();
+        assert!(!m.is_done("predict", "k1"));
+        std::fs::write(dir.path().join("out.txt"), "x").unwrap();
+        m.record("predict", "k1", &["out.txt"], 1.5).unwrap();
+        let m = Manifest::load(&path).unwrap();
+        assert!(m.is_done("predict", "k1"));
+        assert!(!m.is_done("predict", "k2"));
+        assert_eq!(m.stages["predict"].seconds, 1.5);
+        std::fs::remove_file(dir.path().join("out.txt")).unwrap();
+        assert!(!m.is_done("predict", "k1"));
+        std::fs::write(&path, "not json").unwrap();
+        assert!(Manifest::load(&path).unwrap().stages.is_empty());
+    }
+}

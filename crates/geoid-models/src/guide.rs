@@ -1,0 +1,181 @@
+//! Phase 3 over a folder of photos: each view's consensus targets brought from its prediction
+//! grid to the processing grid, the guided pass, and the result converted as the unguided
+//! predictions are.
+
+use geoid_core::consensus::Consensus;
+use geoid_core::grid::{Affine2, ViewGrid};
+use geoid_core::map::Map;
+use geoid_core::predictions::{Modality, Predictions};
+use tch::Device;
+
+use crate::error::{Error, Result};
+use crate::guidance::{guided_sample, GuidanceConfig, StepLog, ViewTargets};
+use crate::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions, ProcessingGrid};
+use crate::predict::{image_tensor, marigold_maps, InputImage, NoiseSource};
+
+/// The targets of view `view` (consensus order) for each modality in [`Modality::ALL`] order,
+/// moved from the view's prediction grid to the processing grid `grid` of its image (absent
+/// modalities give empty sets).
+pub fn view_targets(
+    consensus: &Consensus,
+    view: usize,
+    grid: &ProcessingGrid,
+    device: Device,
+) -> Result<Vec<ViewTargets>> {
+    let map = to_processing(&consensus.views[view], grid);
+    Modality::ALL
+        .iter()
+        .map(
+            |&m| match consensus.targets.iter().find(|t| t.modality == m) {
+                None => ViewTargets::new(&[], &[], &[], device),
+                Some(t) => {
+                    let list = &t.views[view];
+                    let pixel: Vec<[f32; 2]> = list
+                        .pixel
+                        .iter()
+                        .map(|p| {
+                            let (u, v) = map.apply(p[0] as f64, p[1] as f64);
+                            [u as f32, v as f32]
+                        })
+                        .collect();
+                    ViewTargets::new(&pixel, &list.value, &list.weight, device)
+                }
+            },
+        )
+        .collect()
+}
+
+/// The map from a view's prediction grid to its processing grid: both cover the whole image,
+/// the processing grid at the resized size (padding is right and bottom, so it adds no offset).
+pub fn to_processing(pred_grid: &ViewGrid, grid: &ProcessingGrid) -> Affine2 {
+    let processing = ViewGrid::whole_image(
+        pred_grid.name.clone(),
+        pred_grid.image_width,
+        pred_grid.image_height,
+        grid.resized.1 as usize,
+        grid.resized.0 as usize,
+    );
+    pred_grid.affine_to(&processing)
+}
+
+/// One guided view's result.
+#[derive(Debug)]
+pub struct GuidedView {
+    /// The view's name.
+    pub name: String,
+    /// Targets used per modality (albedo, roughness, metallic).
+    pub targets: [usize; 3],
+    /// The pass, step by step.
+    pub log: Vec<StepLog>,
+}
+
+/// Runs the guided pass of Marigold on every image that the consensus has a view for (by
+/// name), one view at a time; `progress` is called after each.
+pub fn guide_marigold(
+    model: &Marigold,
+    images: &[InputImage],
+    consensus: &Consensus,
+    opts: &MarigoldOptions,
+    cfg: &GuidanceConfig,
+    noise: &mut NoiseSource,
+    mut progress: impl FnMut(&GuidedView),
+) -> Result<(Predictions, Vec<GuidedView>)> {
+    let steps = opts.steps.unwrap_or(model.default_steps);
+    let scheduler = model.scheduler(steps)?;
+    let resolution = model.resolution(opts);
+    let mut views = Vec::new();
+    let mut maps: [Vec<Map>; 3] = Default::default();
+    let mut logs = Vec::new();
+    for (k, img) in images.iter().enumerate() {
+        let Some(vi) = consensus.views.iter().position(|v| v.name == img.name) else {
+            return Err(Error::Input(format!(
+                "{}: the consensus file has no view named '{}'; run geoid consensus on predictions of these images",
+                img.path.display(),
+                img.name
+            )));
+        };
+        let image = image_tensor(&img.path)?;
+        let s = image.size();
+        let (h, w) = (s[2], s[3]);
+        let cv = &consensus.views[vi];
+        if (cv.image_width as i64, cv.image_height as i64) != (w, h) {
+            return Err(Error::Input(format!(
+                "{}: the image is {w} x {h}, the consensus view '{}' was made for {} x {}",
+                img.path.display(),
+                img.name,
+                cv.image_width,
+                cv.image_height
+            )));
+        }
+        let (image_latent, grid) = model.image_latents(&image, resolution, 1)?;
+        let targets = vec![view_targets(consensus, vi, &grid, image_latent.device())?];
+        let shape = [model.prediction_channels(), grid.latent.0, grid.latent.1];
+        let x_t = noise
+            .draw(k, &img.name, 1, &shape)?
+            .to_device(image_latent.device());
+        let guided = MarigoldGuided {
+            model,
+            image_latent,
+        };
+        let (latent, log) = guided_sample(&guided, &scheduler, &x_t, &targets, cfg)?;
+        let decoded = tch::no_grad(|| model.decode(&latent));
+        let out = model.finish(decoded, grid, 1, 1, (h, w))?;
+        let [a, r, m] = marigold_maps(&out.prediction)?;
+        maps[0].push(a);
+        maps[1].push(r);
+        maps[2].push(m);
+        views.push(ViewGrid::whole_image(
+            img.name.clone(),
+            w as u32,
+            h as u32,
+            w as usize,
+            h as usize,
+        ));
+        let counts = [0, 1, 2].map(|i| targets[0][i].len() as usize);
+        let done = GuidedView {
+            name: img.name.clone(),
+            targets: counts,
+            log,
+        };
+        progress(&done);
+        logs.push(done);
+    }
+    let [a, r, m] = maps;
+    Ok((
+        Predictions {
+            views,
+            grids_assumed: false,
+            maps: [Some(a), Some(r), Some(m)],
+        },
+        logs,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn targets_move_to_the_processing_grid_through_the_image() {
+        // Predictions at 64 x 48 of a 128 x 96 image; processed at 32 x 24 (+ padding).
+        let pred = ViewGrid::whole_image("v", 128, 96, 64, 48);
+        let grid = ProcessingGrid {
+            resized: (24, 32),
+            padding: (0, 0),
+            latent: (12, 16),
+        };
+        let m = to_processing(&pred, &grid);
+        // Prediction pixel u covers image [2u, 2u + 2); processing pixel p covers [4p, 4p + 4):
+        // p = (u + 0.5) / 2 - 0.5.
+        let (u, v) = m.apply(1.0, 3.0);
+        assert!(
+            (u - 0.25).abs() < 1e-12 && (v - 1.25).abs() < 1e-12,
+            "{u} {v}"
+        );
+        let (u, v) = m.apply(63.0, 47.0);
+        assert!(
+            (u - 31.25).abs() < 1e-12 && (v - 23.25).abs() < 1e-12,
+            "{u} {v}"
+        );
+    }
+}
