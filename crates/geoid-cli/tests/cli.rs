@@ -1,31 +1,11 @@
 //! The `geoid` binary end to end: synth -> consensus -> eval, and the messages users see on bad
 //! input.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn geoid(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_geoid"))
-        .args(args)
-        .output()
-        .expect("geoid runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = geoid(args);
-    assert!(
-        out.status.success(),
-        "geoid {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn err(args: &[&str]) -> String {
-    let out = geoid(args);
-    assert!(!out.status.success(), "geoid {args:?} should fail");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+use common::{err, ok, strs};
 
 /// A small synthetic scene in `dir`; `extra` adds options.
 fn synth(dir: &Path, views: usize, extra: &[&str]) {
@@ -79,10 +59,6 @@ fn eval(dir: &Path, consensus: &str, predictions: &str, json: &str) -> Vec<Strin
     ]
     .map(String::from)
     .to_vec()
-}
-
-fn strs(v: &[String]) -> Vec<&str> {
-    v.iter().map(|s| s.as_str()).collect()
 }
 
 fn json(path: &Path) -> serde_json::Value {

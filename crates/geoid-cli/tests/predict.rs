@@ -2,56 +2,17 @@
 //! outputs in both predictions forms, reproducible noise keyed by view name (so batching does
 //! not change a view's result), noise from a file, and the errors users see.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+
+use common::{err, ok, tiny_model as model_copy};
 
 use geoid_core::io::image::{write_png, PngBits};
 use geoid_core::io::safetensors::{SafetensorsWriter, TensorData};
 use geoid_core::map::Map;
 use geoid_core::predictions::{folder, Modality};
 use geoid_models::pipelines::noise::seeded;
-
-fn geoid(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_geoid"))
-        .args(args)
-        .output()
-        .expect("geoid runs")
-}
-
-fn ok(args: &[&str]) {
-    let out = geoid(args);
-    assert!(
-        out.status.success(),
-        "geoid {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-fn err(args: &[&str]) -> String {
-    let out = geoid(args);
-    assert!(!out.status.success(), "geoid {args:?} should fail");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-/// A private copy of the tiny model (the run caches its text embedding next to the weights).
-fn model_copy(to: &Path) -> PathBuf {
-    fn copy(from: &Path, to: &Path) {
-        std::fs::create_dir_all(to).unwrap();
-        for e in std::fs::read_dir(from).unwrap() {
-            let e = e.unwrap();
-            if e.file_type().unwrap().is_dir() {
-                copy(&e.path(), &to.join(e.file_name()));
-            } else {
-                std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-            }
-        }
-    }
-    let src = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../geoid-models/tests/fixtures/marigold-tiny/model");
-    let dst = to.join("model");
-    copy(&src, &dst);
-    dst
-}
 
 /// Three smooth colour images, 30 x 22 (`mixed`: the second 22 x 30).
 fn images(dir: &Path, mixed: bool) -> PathBuf {

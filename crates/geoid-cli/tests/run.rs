@@ -2,38 +2,13 @@
 //! file is written, a rerun skips every stage, and a run killed in the guided stage resumes
 //! there without redoing the earlier ones.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
+
+use common::{ok, strs, tiny_model};
 use std::time::{Duration, Instant};
-
-fn geoid(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_geoid"))
-        .args(args)
-        .output()
-        .expect("geoid runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = geoid(args);
-    assert!(
-        out.status.success(),
-        "geoid {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &to.join(e.file_name()));
-        } else {
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
-    }
-}
 
 /// A 4-view synthetic scene with photos (64 x 48) and a private copy of the tiny model.
 fn scene(d: &Path) -> PathBuf {
@@ -53,13 +28,7 @@ fn scene(d: &Path) -> PathBuf {
         "48",
         "--photos",
     ]);
-    let model = d.join("model");
-    copy_dir(
-        &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../geoid-models/tests/fixtures/marigold-tiny/model"),
-        &model,
-    );
-    model
+    tiny_model(d)
 }
 
 fn run_args<'a>(d: &'a Path, out: &'a str, model: &'a str, steps: &'a str) -> Vec<String> {
@@ -85,10 +54,6 @@ fn run_args<'a>(d: &'a Path, out: &'a str, model: &'a str, steps: &'a str) -> Ve
     ]
     .map(String::from)
     .to_vec()
-}
-
-fn strs(v: &[String]) -> Vec<&str> {
-    v.iter().map(String::as_str).collect()
 }
 
 fn summary(out: &Path) -> serde_json::Value {

@@ -5,8 +5,11 @@
 //! Also a finite-difference check of the gradient in Rust, and that each guided step lowers the
 //! loss it was taken on.
 
+mod common;
+
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+
+use common::{fixture, model_copy};
 
 use geoid_models::device::Precision;
 use geoid_models::guidance::sampler::{loss_and_grad, loss_at};
@@ -16,22 +19,6 @@ use geoid_models::guidance::{
 use geoid_models::pipelines::marigold::{Marigold, MarigoldGuided};
 use tch::{Device, Kind, Tensor};
 
-fn fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/marigold-tiny")
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &to.join(e.file_name()));
-        } else {
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
-    }
-}
-
 struct Setup {
     _dir: tempfile::TempDir,
     model: Marigold,
@@ -39,8 +26,7 @@ struct Setup {
 }
 
 fn setup() -> Setup {
-    let dir = tempfile::tempdir().unwrap();
-    copy_dir(&fixture().join("model"), dir.path());
+    let dir = model_copy();
     let model = Marigold::load(dir.path(), Device::Cpu, Precision::F32, None).unwrap();
     let o = Tensor::read_safetensors(fixture().join("guidance_oracle.safetensors"))
         .unwrap()

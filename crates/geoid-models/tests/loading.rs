@@ -2,17 +2,17 @@
 //! its config is refused with the tensor names and both shapes, and a model that cannot be
 //! found says where it looked and how to get it.
 
+mod common;
+
 use std::path::{Path, PathBuf};
+
+use common::fixture;
 
 use geoid_models::device::Precision;
 use geoid_models::hub;
 use geoid_models::pipelines::components;
 use geoid_models::weights;
 use tch::{Device, Kind, Tensor};
-
-fn fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/marigold-tiny")
-}
 
 /// A copy of the tiny VAE folder whose weights file the test may rewrite.
 fn vae_copy() -> (tempfile::TempDir, PathBuf) {

@@ -6,8 +6,11 @@
 //! (~1e-6 on these sizes). Scheduler timesteps and alphas are computed with the reference's own
 //! ops and must match exactly.
 
+mod common;
+
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+
+use common::{fixture, model_copy};
 
 use geoid_models::device::Precision;
 use geoid_models::pipelines::marigold::{Marigold, MarigoldOptions};
@@ -16,30 +19,6 @@ use geoid_models::schedulers::{DdimConfig, DdimScheduler};
 use tch::{Device, Kind, Tensor};
 
 const TOL: f64 = 1e-4;
-
-fn fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/marigold-tiny")
-}
-
-/// A private copy of the tiny model, so that the embedding cache the pipeline writes next to
-/// the weights stays out of the repository.
-fn model_copy() -> tempfile::TempDir {
-    fn copy(from: &Path, to: &Path) {
-        std::fs::create_dir_all(to).unwrap();
-        for e in std::fs::read_dir(from).unwrap() {
-            let e = e.unwrap();
-            let target = to.join(e.file_name());
-            if e.file_type().unwrap().is_dir() {
-                copy(&e.path(), &target);
-            } else {
-                std::fs::copy(e.path(), target).unwrap();
-            }
-        }
-    }
-    let dir = tempfile::tempdir().unwrap();
-    copy(&fixture().join("model"), dir.path());
-    dir
-}
 
 fn oracle() -> HashMap<String, Tensor> {
     Tensor::read_safetensors(fixture().join("oracle.safetensors"))

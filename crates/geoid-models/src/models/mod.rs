@@ -5,3 +5,4 @@ pub mod clip;
 pub mod resnet;
 pub mod unet;
 pub mod vae;
+pub mod vggt;

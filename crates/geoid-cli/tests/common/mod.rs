@@ -1,0 +1,59 @@
+//! Helpers shared by the end-to-end tests of the `geoid` binary (each test file uses a part).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Runs `geoid` with `args`.
+pub fn geoid(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_geoid"))
+        .args(args)
+        .output()
+        .expect("geoid runs")
+}
+
+/// Runs `geoid`, asserts success, returns stdout.
+pub fn ok(args: &[&str]) -> String {
+    let out = geoid(args);
+    assert!(
+        out.status.success(),
+        "geoid {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Runs `geoid`, asserts failure, returns stderr.
+pub fn err(args: &[&str]) -> String {
+    let out = geoid(args);
+    assert!(!out.status.success(), "geoid {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// `&str`s of owned arguments.
+pub fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+/// Copies a folder recursively.
+pub fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &to.join(e.file_name()));
+        } else {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+/// A private copy of geoid-models' tiny random Marigold model in `dir`/model (runs cache their
+/// text embedding next to the weights, which must not land in the repository).
+pub fn tiny_model(dir: &Path) -> PathBuf {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../geoid-models/tests/fixtures/marigold-tiny/model");
+    let dst = dir.join("model");
+    copy_dir(&src, &dst);
+    dst
+}

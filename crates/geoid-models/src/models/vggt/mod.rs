@@ -1,0 +1,389 @@
+//! VGGT, the Visual Geometry Grounded Transformer (Wang et al., CVPR 2025), ported from
+//! facebookresearch/vggt at commit 44b3afb (`vggt/models/vggt.py`, `VGGT`) without the track
+//! head: a DINOv2-with-registers patch embed, the alternating frame/global [`aggregator`], the
+//! iterative [`camera_head`], and the [`dpt`] depth and point heads; [`geometry`] turns the pose
+//! encoding into cameras and unprojects depth.
+//!
+//! Every dimension is a field of [`VggtConfig`], whose default is the released VGGT-1B; the
+//! state-dict names are those of the checkpoint (`facebook/VGGT-1B`, `model.safetensors`, minus
+//! the `track_head.*` tensors).
+
+pub mod aggregator;
+pub mod block;
+pub mod camera_head;
+pub mod dino;
+pub mod dpt;
+pub mod geometry;
+pub mod rope;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Deserialize;
+use tch::{nn, Kind, Tensor};
+
+use crate::config::read_json;
+use crate::error::{Error, Result};
+use aggregator::Aggregator;
+use camera_head::CameraHead;
+use dpt::{DptHead, HeadActivation};
+
+/// The DINOv2-with-registers patch embed (`vggt/layers/vision_transformer.py`,
+/// `DinoVisionTransformer` as `vit_large` builds it in `Aggregator.__build_patch_embed__`).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct DinoConfig {
+    /// Token width; must equal the aggregator's `embed_dim`.
+    pub embed_dim: i64,
+    /// Number of transformer blocks.
+    pub depth: i64,
+    /// Attention heads per block.
+    pub num_heads: i64,
+    /// MLP hidden width over `embed_dim`.
+    pub mlp_ratio: f64,
+    /// Register tokens after the class token.
+    pub num_register_tokens: i64,
+    /// LayerScale init; 0 means no LayerScale (no `ls1`/`ls2` tensors).
+    pub init_values: f64,
+    /// Antialiased bicubic interpolation of the position embedding.
+    pub interpolate_antialias: bool,
+    /// DINO's interpolation offset; 0 interpolates to the output size, as VGGT does.
+    pub interpolate_offset: f64,
+    /// LayerNorm epsilon of the blocks and the final norm.
+    pub norm_eps: f64,
+}
+
+impl Default for DinoConfig {
+    fn default() -> Self {
+        Self {
+            embed_dim: 1024,
+            depth: 24,
+            num_heads: 16,
+            mlp_ratio: 4.0,
+            num_register_tokens: 4,
+            init_values: 1.0,
+            interpolate_antialias: true,
+            interpolate_offset: 0.0,
+            norm_eps: 1e-6,
+        }
+    }
+}
+
+/// The DPT heads (`vggt/heads/dpt_head.py`, `DPTHead`); depth and point heads share it.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct DptConfig {
+    /// Width of the fusion blocks.
+    pub features: i64,
+    /// Channels of the four projected aggregator layers.
+    pub out_channels: Vec<i64>,
+    /// The four aggregator layers the heads read.
+    pub intermediate_layer_idx: Vec<usize>,
+    /// Width of the last hidden convolution (`head_features_2`, fixed at 32 in the reference).
+    pub head_features_2: i64,
+    /// Frames per chunk when running the heads (`frames_chunk_size`).
+    pub frames_chunk_size: i64,
+}
+
+impl Default for DptConfig {
+    fn default() -> Self {
+        Self {
+            features: 256,
+            out_channels: vec![256, 512, 1024, 1024],
+            intermediate_layer_idx: vec![4, 11, 17, 23],
+            head_features_2: 32,
+            frames_chunk_size: 8,
+        }
+    }
+}
+
+/// The camera head (`vggt/heads/camera_head.py`, `CameraHead`, pose encoding `absT_quaR_FoV`).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct CameraConfig {
+    /// Transformer blocks of the trunk.
+    pub trunk_depth: i64,
+    /// Attention heads of the trunk.
+    pub num_heads: i64,
+    /// MLP hidden width over the token width.
+    pub mlp_ratio: f64,
+    /// LayerScale init of the trunk blocks.
+    pub init_values: f64,
+    /// Refinement iterations (`num_iterations`).
+    pub num_iterations: i64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self {
+            trunk_depth: 4,
+            num_heads: 16,
+            mlp_ratio: 4.0,
+            init_values: 0.01,
+            num_iterations: 4,
+        }
+    }
+}
+
+/// The dimensions of VGGT (`VGGT.__init__` and `Aggregator.__init__`); the default is VGGT-1B.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct VggtConfig {
+    /// Image size the position embedding was trained for (grid `img_size / patch_size`).
+    pub img_size: i64,
+    /// Patch side in pixels.
+    pub patch_size: i64,
+    /// Aggregator token width (the heads see twice this).
+    pub embed_dim: i64,
+    /// Number of frame blocks (= number of global blocks).
+    pub depth: i64,
+    /// Attention heads of the aggregator blocks.
+    pub num_heads: i64,
+    /// MLP hidden width over `embed_dim` in the aggregator.
+    pub mlp_ratio: f64,
+    /// Register tokens per frame in the aggregator.
+    pub num_register_tokens: i64,
+    /// RoPE base frequency; 0 or less disables RoPE.
+    pub rope_freq: f64,
+    /// LayerScale init of the aggregator blocks.
+    pub init_values: f64,
+    /// LayerNorm on q and k per head before RoPE.
+    pub qk_norm: bool,
+    /// LayerNorm epsilon of the aggregator blocks (and of the heads' norms).
+    pub norm_eps: f64,
+    /// The patch embed.
+    pub dino: DinoConfig,
+    /// The depth and point heads.
+    pub dpt: DptConfig,
+    /// The camera head.
+    pub camera: CameraConfig,
+}
+
+impl Default for VggtConfig {
+    fn default() -> Self {
+        Self {
+            img_size: 518,
+            patch_size: 14,
+            embed_dim: 1024,
+            depth: 24,
+            num_heads: 16,
+            mlp_ratio: 4.0,
+            num_register_tokens: 4,
+            rope_freq: 100.0,
+            init_values: 0.01,
+            qk_norm: true,
+            norm_eps: 1e-5,
+            dino: DinoConfig::default(),
+            dpt: DptConfig::default(),
+            camera: CameraConfig::default(),
+        }
+    }
+}
+
+impl VggtConfig {
+    /// VGGT-1B (`facebook/VGGT-1B`, `VGGT()` with its default arguments; the checkpoint ships
+    /// no config of its own).
+    pub fn vggt_1b() -> Self {
+        Self::default()
+    }
+
+    /// Reads a config JSON with the fields of [`VggtConfig`] (missing ones take the VGGT-1B
+    /// values) and checks it.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let cfg: Self = read_json(path)?;
+        cfg.validate()
+            .map_err(|e| Error::format(path, e.to_string()))?;
+        Ok(cfg)
+    }
+
+    /// Checks that the dimensions fit together.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Input(format!("VGGT config: {m}")));
+        if self.patch_size <= 0 || self.img_size % self.patch_size != 0 {
+            return bad(format!(
+                "img_size {} must be a positive multiple of patch_size {}",
+                self.img_size, self.patch_size
+            ));
+        }
+        if self.dino.embed_dim != self.embed_dim {
+            return bad(format!(
+                "dino.embed_dim {} must equal embed_dim {}",
+                self.dino.embed_dim, self.embed_dim
+            ));
+        }
+        let heads_ok = |d: i64, h: i64| h > 0 && d % h == 0;
+        if !heads_ok(self.embed_dim, self.num_heads)
+            || !heads_ok(self.dino.embed_dim, self.dino.num_heads)
+            || !heads_ok(2 * self.embed_dim, self.camera.num_heads)
+        {
+            return bad("every width must be a multiple of its number of heads".into());
+        }
+        if self.rope_freq > 0.0 && (self.embed_dim / self.num_heads) % 4 != 0 {
+            return bad(format!(
+                "2D RoPE needs a head dim divisible by 4, got {}",
+                self.embed_dim / self.num_heads
+            ));
+        }
+        if self.depth <= 0 {
+            return bad("depth must be positive".into());
+        }
+        if self.dpt.out_channels.len() != 4 || self.dpt.intermediate_layer_idx.len() != 4 {
+            return bad("dpt.out_channels and dpt.intermediate_layer_idx need 4 entries".into());
+        }
+        if let Some(i) = self
+            .dpt
+            .intermediate_layer_idx
+            .iter()
+            .find(|&&i| i as i64 >= self.depth)
+        {
+            return bad(format!(
+                "dpt layer {i} does not exist (depth {})",
+                self.depth
+            ));
+        }
+        if self.dpt.features % 2 != 0 || self.dpt.frames_chunk_size <= 0 {
+            return bad("dpt.features must be even and frames_chunk_size positive".into());
+        }
+        if self.camera.num_iterations <= 0 {
+            return bad("camera.num_iterations must be positive".into());
+        }
+        Ok(())
+    }
+
+    /// The aggregator layers the heads read: the DPT layers and the last one (camera head).
+    pub fn kept_layers(&self) -> Vec<usize> {
+        let mut keep = self.dpt.intermediate_layer_idx.clone();
+        keep.push(self.depth as usize - 1);
+        keep.sort_unstable();
+        keep.dedup();
+        keep
+    }
+}
+
+/// What [`Vggt::forward`] returns for S frames of H x W (the reference's batch axis dropped).
+#[derive(Debug)]
+pub struct VggtOutput {
+    /// Pose encoding of the last iteration [S, 9]: T (3), quaternion xyzw (4), fov_h, fov_w.
+    pub pose_enc: Tensor,
+    /// Pose encoding after each refinement iteration, [S, 9] each.
+    pub pose_enc_list: Vec<Tensor>,
+    /// Camera-from-world [R | t] [S, 3, 4] (OpenCV axes, world = first camera).
+    pub extrinsic: Tensor,
+    /// Pinhole intrinsics in pixels [S, 3, 3].
+    pub intrinsic: Tensor,
+    /// Depth [S, H, W, 1].
+    pub depth: Tensor,
+    /// Depth confidence [S, H, W].
+    pub depth_conf: Tensor,
+    /// World points [S, H, W, 3] from the point head.
+    pub world_points: Tensor,
+    /// Point confidence [S, H, W].
+    pub world_points_conf: Tensor,
+    /// DINO's normed patch tokens [S, P, C] (`x_norm_patchtokens`).
+    pub dino_patch_tokens: Tensor,
+    /// The kept aggregator layers ([`VggtConfig::kept_layers`]) by index, [S, 5 + P, 2C] each.
+    pub aggregator_layers: BTreeMap<usize, Tensor>,
+}
+
+/// VGGT without the track head.
+#[derive(Debug)]
+pub struct Vggt {
+    aggregator: Aggregator,
+    camera_head: CameraHead,
+    depth_head: DptHead,
+    point_head: DptHead,
+    /// The config it was built from.
+    pub config: VggtConfig,
+}
+
+impl Vggt {
+    /// Adds every parameter under `vs` (the checkpoint's root: `aggregator.*`, `camera_head.*`,
+    /// `depth_head.*`, `point_head.*`).
+    pub fn new(vs: nn::Path, cfg: &VggtConfig) -> Result<Self> {
+        cfg.validate()?;
+        let dim_in = 2 * cfg.embed_dim;
+        Ok(Self {
+            aggregator: Aggregator::new(&vs / "aggregator", cfg),
+            camera_head: CameraHead::new(&vs / "camera_head", dim_in, cfg),
+            depth_head: DptHead::new(
+                &vs / "depth_head",
+                dim_in,
+                cfg.patch_size,
+                2,
+                HeadActivation::Exp,
+                &cfg.dpt,
+                cfg.norm_eps,
+            ),
+            point_head: DptHead::new(
+                &vs / "point_head",
+                dim_in,
+                cfg.patch_size,
+                4,
+                HeadActivation::InvLog,
+                &cfg.dpt,
+                cfg.norm_eps,
+            ),
+            config: cfg.clone(),
+        })
+    }
+
+    /// Runs the model on `images` [S, 3, H, W] in [0, 1] (H and W multiples of the patch size;
+    /// ImageNet normalisation happens inside). Call it under `tch::no_grad` for inference.
+    pub fn forward(&self, images: &Tensor) -> Result<VggtOutput> {
+        let size = images.size();
+        let p = self.config.patch_size;
+        if size.len() != 4 || size[0] < 1 || size[1] != 3 {
+            return Err(Error::Input(format!(
+                "VGGT takes images [S, 3, H, W], got {size:?}"
+            )));
+        }
+        let (h, w) = (size[2], size[3]);
+        if h < p || w < p || h % p != 0 || w % p != 0 {
+            return Err(Error::Input(format!(
+                "VGGT needs H and W to be multiples of the patch size {p}, got {h} x {w}"
+            )));
+        }
+        if !matches!(
+            images.kind(),
+            Kind::Float | Kind::Double | Kind::Half | Kind::BFloat16
+        ) {
+            return Err(Error::Input(format!(
+                "VGGT takes floating-point images, got {:?}",
+                images.kind()
+            )));
+        }
+        let agg = self
+            .aggregator
+            .forward(images, &self.config.kept_layers())?;
+        let last = agg
+            .layers
+            .get(&(self.config.depth as usize - 1))
+            .ok_or_else(|| Error::Input("last aggregator layer missing".into()))?;
+        let pose_enc_list = self.camera_head.forward(last)?;
+        let pose_enc = pose_enc_list
+            .last()
+            .ok_or_else(|| Error::Input("camera head ran no iteration".into()))?
+            .shallow_clone();
+        let (extrinsic, intrinsic) = geometry::pose_encoding_to_extri_intri(&pose_enc, h, w)?;
+        let patch_start = 1 + self.config.num_register_tokens;
+        let chunk = self.config.dpt.frames_chunk_size;
+        let (depth, depth_conf) = self
+            .depth_head
+            .forward(&agg.layers, patch_start, h, w, chunk)?;
+        let (world_points, world_points_conf) =
+            self.point_head
+                .forward(&agg.layers, patch_start, h, w, chunk)?;
+        Ok(VggtOutput {
+            pose_enc,
+            pose_enc_list,
+            extrinsic,
+            intrinsic,
+            depth,
+            depth_conf,
+            world_points,
+            world_points_conf,
+            dino_patch_tokens: agg.dino_patch_tokens,
+            aggregator_layers: agg.layers,
+        })
+    }
+}
