@@ -51,6 +51,12 @@ enum Command {
     /// any resolution are scored on the same correspondences, as long as their views carry the
     /// consensus file's names (or come in its order).
     Eval(commands::eval::Args),
+    /// Phase 1: cameras, depth and world points of a folder of photos from VGGT.
+    ///
+    /// Images are brought to the VGGT grid as the reference loader does (--mode pad keeps the
+    /// whole image on a white square; crop centre-crops), resized with Pillow's bicubic; every
+    /// view's map from that grid to its image is stored in the file's `views` metadata.
+    Geometry(commands::geometry::Args),
     /// Run a base predictor (Marigold IID Appearance), unguided, on a folder of photos.
     ///
     /// Every image is processed independently, as the single-view model was trained: resized so
@@ -73,6 +79,9 @@ enum Command {
     /// the consensus defaults of `geoid consensus`. Each stage is skipped on a rerun when its
     /// inputs and settings are unchanged (OUT/manifest.json), so an interrupted run resumes.
     Run(commands::run::Args),
+    /// Export geometry for other 3D tools (COLMAP text model with depth maps, PLY points).
+    #[command(subcommand)]
+    Export(commands::export::Export),
     /// Write a synthetic scene (geometry, perturbed predictions, true maps) with known answers.
     Synth(commands::synth::Args),
     /// Benchmarks.
@@ -111,9 +120,11 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Consensus(a) => commands::consensus::run(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::Geometry(a) => commands::geometry::run(a),
         Command::Predict(a) => commands::predict::run(a),
         Command::Guide(a) => commands::guide::run(a),
         Command::Run(a) => commands::run::run(a),
+        Command::Export(e) => commands::export::run(e),
         Command::Synth(a) => commands::synth::run(a),
         Command::Bench(b) => commands::bench::run(b),
     };

@@ -57,9 +57,16 @@ pub fn names(file: &Path) -> Result<Vec<String>> {
     Ok(f.names().map(str::to_string).collect())
 }
 
+/// Whether `name` is in `ignore`: an exact name, or a prefix ending in `.` (a whole submodule).
+fn ignored(name: &str, ignore: &[&str]) -> bool {
+    ignore
+        .iter()
+        .any(|p| name == *p || (p.ends_with('.') && name.starts_with(p)))
+}
+
 /// Loads `file` into the variables of `vs`, converting the file's dtype (f32, f16, bf16) to the
 /// variables' own. `ignore` names tensors a checkpoint may carry that the model does not need
-/// (buffers older exporters saved).
+/// (buffers older exporters saved, or a whole head when it ends in `.`).
 pub fn load(vs: &VarStore, file: &Path, ignore: &[&str]) -> Result<()> {
     let tensors = Tensor::read_safetensors(file)
         .map_err(|e| Error::format(file, format!("cannot read as safetensors: {e}")))?;
@@ -91,7 +98,7 @@ pub fn load(vs: &VarStore, file: &Path, ignore: &[&str]) -> Result<()> {
     }
     let extra: BTreeMap<String, Vec<i64>> = stored
         .iter()
-        .filter(|(n, _)| !vars.contains_key(*n) && !ignore.contains(&n.as_str()))
+        .filter(|(n, _)| !vars.contains_key(*n) && !ignored(n, ignore))
         .map(|(n, t)| (n.clone(), t.size()))
         .collect();
     if !missing.is_empty() || !wrong.is_empty() || !extra.is_empty() {

@@ -21,10 +21,12 @@ pub enum Bench {
     Consensus(ConsensusBench),
     /// Seconds per UNet call and per VAE decode of the full-size SD2 configuration (random
     /// weights, no checkpoint needed); `scripts/bench-diffusion.sh` puts diffusers next to it.
-    Diffusion(super::bench_diffusion::DiffusionBench),
+    Diffusion(super::bench_models::DiffusionBench),
     /// Seconds per view of Marigold's unguided and guided passes (full-size architecture,
     /// random weights, random targets): the cost of phase 3.
-    Guidance(super::bench_diffusion::GuidanceBench),
+    Guidance(super::bench_models::GuidanceBench),
+    /// Seconds and peak memory of the full-size VGGT-1B architecture (random weights).
+    Vggt(super::bench_models::VggtBench),
 }
 
 /// Options of `geoid bench consensus`.
@@ -82,8 +84,9 @@ fn median(mut v: Vec<f64>) -> f64 {
 pub fn run(b: Bench) -> Result<()> {
     match b {
         Bench::Consensus(a) => consensus(a),
-        Bench::Diffusion(a) => super::bench_diffusion::run(a),
-        Bench::Guidance(a) => super::bench_diffusion::guidance(a),
+        Bench::Diffusion(a) => super::bench_models::run(a),
+        Bench::Guidance(a) => super::bench_models::guidance(a),
+        Bench::Vggt(a) => super::bench_models::vggt(a),
     }
 }
 

@@ -1,9 +1,11 @@
 //! One module per subcommand.
 
 pub mod bench;
-pub mod bench_diffusion;
+pub mod bench_models;
 pub mod consensus;
 pub mod eval;
+pub mod export;
+pub mod geometry;
 pub mod guide;
 pub mod predict;
 pub mod run;

@@ -16,10 +16,12 @@ use geoid_core::rng::SplitMix64;
 use geoid_models::guide::guide_marigold;
 use geoid_models::hub;
 use geoid_models::pipelines::marigold::{self, MarigoldOptions};
+use geoid_models::pipelines::vggt::{weights_file, VGGT_1B};
 use geoid_models::predict::{list_images, predict_marigold, InputImage};
 use serde::Serialize;
 
 use super::consensus::Settings;
+use super::geometry::VggtArgs;
 use super::guide::{GuideArgs, PAPER_RESOLUTION, PAPER_STEPS};
 use super::predict::{write_predictions, Loaded, ModelArgs};
 use crate::inputs::{check_output, read_geometry, read_predictions, write_json};
@@ -37,10 +39,16 @@ pub struct Args {
     /// Output folder.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Geometry of the views: geometry.safetensors, a VGGT predictions.npz or a COLMAP model
-    /// folder, with views named by image stem (VGGT inside geoid is the next issue).
+    /// Geometry of the views instead of running VGGT: geometry.safetensors, a VGGT
+    /// predictions.npz or a COLMAP model folder, with views named by image stem.
     #[arg(long, value_name = "FILE|DIR")]
-    pub geometry: PathBuf,
+    pub geometry: Option<PathBuf>,
+    /// VGGT weights (without --geometry): a model.safetensors file, a folder holding one, or
+    /// a Hugging Face id.
+    #[arg(long, value_name = "FILE|DIR|HUB_ID", default_value = VGGT_1B)]
+    pub vggt_weights: String,
+    #[command(flatten)]
+    pub vggt: VggtArgs,
     /// Use V of the images, drawn with --view-seed (default: all).
     #[arg(long, value_name = "V")]
     pub views: Option<usize>,
@@ -160,7 +168,9 @@ impl Stages {
 
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
-    check_output(&a.out, &[&a.images, &a.geometry])?;
+    let mut inputs = vec![a.images.as_path()];
+    inputs.extend(a.geometry.as_deref());
+    check_output(&a.out, &inputs)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let cfg = a.guide.config()?;
     let png = a.model.png()?;
@@ -209,21 +219,39 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
 
-    // Geometry: the views used, by name.
-    let geometry_key = Fingerprint::new()
-        .path(&a.geometry)?
-        .str(&names.join("\n"))
-        .hex();
-    let geometry_in = a.geometry.clone();
+    // Geometry: the views used, by name, from the given file or from VGGT.
+    let mut fp_geometry = Fingerprint::new();
+    fp_geometry.str(&names.join("\n"));
+    match &a.geometry {
+        Some(g) => {
+            fp_geometry.str("file").path(g)?;
+        }
+        None => {
+            let file = weights_file(&a.vggt_weights)?;
+            fp_geometry.str("vggt").path(&file)?.str(&format!(
+                "{:?} {:?} {}",
+                a.vggt.config()?,
+                a.vggt.mode,
+                a.vggt.width
+            ));
+        }
+    }
+    let geometry_key = fp_geometry.hex();
     stages.run(
         "geometry",
         &geometry_key,
         &["geometry.safetensors"],
         |out| {
-            let pb = spinner("geometry");
-            let g = geometry_of(read_geometry(&geometry_in, None)?, &images, &geometry_in)?;
+            let g = match &a.geometry {
+                Some(src) => {
+                    let pb = spinner("geometry");
+                    let g = geometry_of(read_geometry(src, None)?, &images, src)?;
+                    pb.finish_and_clear();
+                    g
+                }
+                None => a.vggt.run(&a.vggt_weights, &a.model.device, &images)?,
+            };
             geometry::file::write(&out.join("geometry.safetensors"), &g)?;
-            pb.finish_and_clear();
             Ok(())
         },
     )?;

@@ -4,6 +4,7 @@
 //! reference VGGT demo ([`npz`]), and COLMAP models with dense depth ([`colmap`]).
 
 pub mod colmap;
+pub mod export;
 pub mod file;
 pub mod npz;
 

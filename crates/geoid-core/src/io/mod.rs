@@ -4,5 +4,6 @@ pub mod atomic;
 pub mod image;
 pub mod manifest;
 pub mod npy;
+pub mod resample;
 pub mod safetensors;
 pub mod views;

@@ -5,3 +5,4 @@ pub mod image_ops;
 pub mod marigold;
 pub mod noise;
 pub mod text_cache;
+pub mod vggt;

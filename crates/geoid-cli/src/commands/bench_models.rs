@@ -1,7 +1,8 @@
-//! `geoid bench diffusion`: seconds per UNet call and per VAE decode of the full-size Stable
-//! Diffusion 2 configuration (Marigold's 12 -> 8 channel UNet, the SD2 VAE) with random weights,
-//! so it needs no checkpoint. `scripts/bench-diffusion.sh` runs diffusers on the same shapes in
-//! the same session and reports the ratio.
+//! Benchmarks of the models, all with random weights so they need no checkpoint:
+//! `geoid bench diffusion` (a UNet call and a VAE decode of the full-size Stable Diffusion 2
+//! configuration, Marigold's 12 -> 8 channel UNet and the SD2 VAE; `scripts/bench-diffusion.sh`
+//! runs diffusers on the same shapes in the same session and reports the ratio),
+//! `geoid bench guidance` (unguided vs guided pass per view) and `geoid bench vggt`.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -287,6 +288,91 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
     );
     if let Some(path) = &a.json {
         write_json(path, &row)?;
+    }
+    Ok(())
+}
+
+/// Options of `geoid bench vggt`.
+#[derive(clap::Args)]
+pub struct VggtBench {
+    /// Frame counts to time, in increasing order (peak memory is the process's high-water mark
+    /// after each).
+    #[arg(long, value_delimiter = ',', default_value = "2,4")]
+    pub frames: Vec<i64>,
+    /// Grid width.
+    #[arg(long, default_value_t = 518)]
+    pub width: i64,
+    /// Grid height.
+    #[arg(long, default_value_t = 392)]
+    pub height: i64,
+    /// Timed runs per frame count after one warm-up; the table shows medians.
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// cpu, cuda, cuda:N or auto.
+    #[arg(long, default_value = "auto")]
+    pub device: String,
+    /// Write the results as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct VggtRow {
+    frames: i64,
+    width: i64,
+    height: i64,
+    runs: usize,
+    median_seconds: f64,
+    all_seconds: Vec<f64>,
+    peak_rss_mb: Option<f64>,
+}
+
+/// `geoid bench vggt`: the full-size VGGT-1B architecture with random weights.
+pub fn vggt(a: VggtBench) -> Result<()> {
+    use geoid_models::models::vggt::{Vggt, VggtConfig};
+    if a.runs == 0 || a.width % 14 != 0 || a.height % 14 != 0 {
+        bail!("--runs must be at least 1 and --width, --height multiples of 14");
+    }
+    let device = parse_device(&a.device)?;
+    tch::manual_seed(0);
+    let vs = VarStore::new(device);
+    let model = Vggt::new(vs.root(), &VggtConfig::vggt_1b())?;
+    let _guard = tch::no_grad_guard();
+    let mut rows = Vec::new();
+    for &s in &a.frames {
+        let images = Tensor::rand([s, 3, a.height, a.width], (tch::Kind::Float, device));
+        let mut err = None;
+        let all = time(device, a.runs, || match model.forward(&images) {
+            Ok(o) => o.depth,
+            Err(e) => {
+                err = Some(e);
+                Tensor::zeros([1], (tch::Kind::Float, device))
+            }
+        });
+        if let Some(e) = err {
+            return Err(e.into());
+        }
+        let row = VggtRow {
+            frames: s,
+            width: a.width,
+            height: a.height,
+            runs: all.len(),
+            median_seconds: median(all.clone()),
+            all_seconds: all,
+            peak_rss_mb: crate::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
+        };
+        println!(
+            "VGGT-1B, {s} frames of {}x{}: {:.2} s (median of {}), peak RSS {} MB",
+            a.width,
+            a.height,
+            row.median_seconds,
+            row.runs,
+            row.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}"))
+        );
+        rows.push(row);
+    }
+    if let Some(path) = &a.json {
+        write_json(path, &rows)?;
     }
     Ok(())
 }

@@ -1,0 +1,4 @@
+//! Nothing to call: this crate's build script checks, before torch-sys's does, that the
+//! libtorch tch needs can be found, and otherwise stops the build with the command that
+//! installs it (torch-sys's own message does not know this project's set-up).
+#![deny(missing_docs)]
