@@ -1,26 +1,55 @@
 #!/usr/bin/env bash
-# The main job of the README until the models land: phase 2 (voxel consensus) and the held-out
-# consistency evaluation on a scene. With no argument it makes a synthetic 16-view scene first;
-# with a folder holding geometry.safetensors (or predictions.npz) and predictions.safetensors
-# (or a predictions folder) it runs on that.
+# The main job of the README.
+#
+#   bash scripts/main-job.sh IMAGES      # the whole method on a folder of photos: VGGT-1B geometry,
+#                                        # Marigold IID predictions, consensus, guided predictions,
+#                                        # held-out consistency (weights from the Hugging Face Hub or
+#                                        # its cache; pass more `geoid run` options after the folder)
+#   bash scripts/main-job.sh SCENE       # a folder with geometry.safetensors (or predictions.npz)
+#                                        # and predictions.safetensors (or a predictions folder):
+#                                        # phase 2 and the evaluation on those
+#   bash scripts/main-job.sh             # offline: a 16-view synthetic scene with known answers
+#                                        # through consensus and evaluation, then `geoid run` on its
+#                                        # photos with the tiny random test models (a check of the
+#                                        # plumbing, not of the models' quality)
+#
+# Installs libtorch (PyPI torch==2.11.0) into a venv outside the repo when missing. Outputs go
+# to OUT (default out/main-job).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 eval "$(bash scripts/torch-env.sh)"
 cargo build --release -q -p geoid-cli
 geoid=target/release/geoid
-scene=${1:-}
 out=${OUT:-out/main-job}
 mkdir -p "$out"
-if [ -z "$scene" ]; then
+arg=${1:-}
+[ $# -gt 0 ] && shift
+
+scene_job() {
+  local scene=$1
+  local geometry=$scene/geometry.safetensors
+  [ -e "$geometry" ] || geometry=$scene/predictions.npz
+  local predictions=$scene/predictions.safetensors
+  [ -e "$predictions" ] || predictions=$scene/predictions
+  "$geoid" consensus --geometry "$geometry" --predictions "$predictions" --out "$out/consensus.safetensors"
+  local gt=()
+  [ -e "$scene/truth.safetensors" ] && gt=(--gt "$scene/truth.safetensors")
+  "$geoid" eval --consensus "$out/consensus.safetensors" --predictions "$predictions" "${gt[@]}" --json "$out/eval.json"
+}
+
+if [ -z "$arg" ]; then
   scene="$out/scene"
-  "$geoid" synth --out "$scene" --views 16
+  "$geoid" synth --out "$scene" --views 16 --photos
+  scene_job "$scene"
+  tiny=crates/geoid-models/tests/fixtures/marigold-tiny/model
+  rm -rf "$out/tiny-model" && cp -r "$tiny" "$out/tiny-model"
+  "$geoid" run "$scene/images" --out "$out/run" --geometry "$scene/geometry.safetensors" \
+    --weights "$out/tiny-model" --resolution 64 --steps 4 --lr 0.5 --device cpu
+  echo "outputs in $out: consensus.safetensors, consensus.json, eval.json (synthetic scene); run/ (geoid run, tiny test models)"
+elif [ -e "$arg/geometry.safetensors" ] || [ -e "$arg/predictions.npz" ]; then
+  scene_job "$arg"
+  echo "outputs in $out: consensus.safetensors, consensus.json (summary), eval.json"
+else
+  "$geoid" run "$arg" --out "$out/run" "$@"
+  echo "outputs in $out/run: guided/ (per-view EXR + PNG), unguided/, consensus.safetensors, summary.json"
 fi
-geometry=$scene/geometry.safetensors
-[ -e "$geometry" ] || geometry=$scene/predictions.npz
-predictions=$scene/predictions.safetensors
-[ -e "$predictions" ] || predictions=$scene/predictions
-"$geoid" consensus --geometry "$geometry" --predictions "$predictions" --out "$out/consensus.safetensors"
-gt=()
-[ -e "$scene/truth.safetensors" ] && gt=(--gt "$scene/truth.safetensors")
-"$geoid" eval --consensus "$out/consensus.safetensors" --predictions "$predictions" "${gt[@]}" --json "$out/eval.json"
-echo "outputs in $out: consensus.safetensors, consensus.json (summary), eval.json"
