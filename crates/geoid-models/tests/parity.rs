@@ -10,13 +10,13 @@ mod common;
 
 use std::collections::HashMap;
 
-use common::{fixture, model_copy};
+use common::{fixture, max_abs, model_copy};
 
 use geoid_models::device::Precision;
 use geoid_models::pipelines::marigold::{Marigold, MarigoldOptions};
 use geoid_models::pipelines::{components, text_cache};
 use geoid_models::schedulers::{DdimConfig, DdimScheduler};
-use tch::{Device, Kind, Tensor};
+use tch::{Device, Tensor};
 
 const TOL: f64 = 1e-4;
 
@@ -35,16 +35,6 @@ fn get<'a>(o: &'a HashMap<String, Tensor>, name: &str) -> &'a Tensor {
 /// Shows the measured error in `cargo test -- --nocapture`.
 fn report(err: f64) {
     eprintln!("max abs error {err:.2e}");
-}
-
-fn max_abs(a: &Tensor, b: &Tensor) -> f64 {
-    assert_eq!(a.size(), b.size(), "shapes differ");
-    f64::try_from(
-        (a.to_kind(Kind::Double) - b.to_kind(Kind::Double))
-            .abs()
-            .max(),
-    )
-    .unwrap()
 }
 
 fn scheduler_case(o: &HashMap<String, Tensor>, prefix: &str, cfg: DdimConfig) {

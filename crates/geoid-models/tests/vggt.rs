@@ -7,8 +7,11 @@
 //! NumPy unprojection (~1e-6 here). Loading goes through the strict loader, and the full-size
 //! VGGT-1B config must build exactly the tensors of the real checkpoint (without the track head).
 
+mod common;
+
 use std::collections::{BTreeMap, HashMap};
-use std::path::{Path, PathBuf};
+
+use common::{max_abs, tiny_vggt_config as tiny_config, vggt_fixture as fixture};
 
 use geoid_models::models::vggt::geometry::unproject_depth_map_to_point_map;
 use geoid_models::models::vggt::{Vggt, VggtConfig};
@@ -17,31 +20,9 @@ use tch::{nn::VarStore, Device, Kind, Tensor};
 
 const TOL: f64 = 1e-4;
 
-fn fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/vggt-tiny")
-}
-
 /// Shows the measured error in `cargo test -- --nocapture`.
 fn report(name: &str, err: f64) {
     eprintln!("{name}: max abs error {err:.2e}");
-}
-
-fn max_abs(a: &Tensor, b: &Tensor) -> f64 {
-    assert_eq!(a.size(), b.size(), "shapes differ");
-    f64::try_from(
-        (a.to_kind(Kind::Double) - b.to_kind(Kind::Double))
-            .abs()
-            .max(),
-    )
-    .unwrap()
-}
-
-fn tiny_config() -> VggtConfig {
-    let text = std::fs::read_to_string(fixture().join("config.json")).unwrap();
-    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let cfg: VggtConfig = serde_json::from_value(json["config"].clone()).unwrap();
-    cfg.validate().unwrap();
-    cfg
 }
 
 fn tiny_model() -> (VarStore, Vggt) {

@@ -2,29 +2,20 @@
 //! cropping and the grid-to-image maps it records) and the geometry file written from the tiny
 //! model, which must hold the model's outputs and read back identically.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
+
+use common::{tiny_vggt_config as tiny_config, vggt_fixture as fixture};
 
 use geoid_core::geometry::file;
 use geoid_core::grid::ViewGrid;
 use geoid_core::io::image::{write_png, PngBits};
 use geoid_core::map::Map;
 use geoid_models::device::Precision;
-use geoid_models::models::vggt::VggtConfig;
 use geoid_models::pipelines::vggt::{preprocess, Mode, VggtGeometry};
 use geoid_models::predict::InputImage;
 use tch::{Device, Kind, Tensor};
-
-fn fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/vggt-tiny")
-}
-
-fn tiny_config() -> VggtConfig {
-    let text = std::fs::read_to_string(fixture().join("config.json")).unwrap();
-    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let cfg: VggtConfig = serde_json::from_value(json["config"].clone()).unwrap();
-    cfg.validate().unwrap();
-    cfg
-}
 
 /// A flat mid-grey image of `w` x `h` saved as a 16-bit PNG.
 fn grey(dir: &Path, name: &str, w: usize, h: usize) -> InputImage {

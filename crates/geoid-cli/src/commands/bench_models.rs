@@ -192,6 +192,7 @@ struct GuidanceRow {
     median_unguided_seconds: f64,
     median_guided_seconds: f64,
     ratio: f64,
+    peak_rss_mb: Option<f64>,
 }
 
 /// `geoid bench guidance`: seconds per view of the unguided and the guided pass of Marigold's
@@ -278,12 +279,14 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
         median_unguided_seconds: mu,
         median_guided_seconds: mg,
         ratio: mg / mu,
+        peak_rss_mb: crate::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
     };
     println!(
-        "{} px (latent {l}x{l}), {} steps: unguided {mu:.2} s, guided {mg:.2} s per view, ratio {:.2}",
+        "{} px (latent {l}x{l}), {} steps: unguided {mu:.2} s, guided {mg:.2} s per view, ratio {:.2}, peak RSS {} MB",
         a.size,
         a.steps,
         mg / mu,
+        row.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}")),
         l = a.size / 8
     );
     if let Some(path) = &a.json {

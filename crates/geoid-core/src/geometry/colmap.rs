@@ -246,7 +246,7 @@ fn pinhole(cam: &ColmapCamera, id: u32, path: &Path) -> Result<[f64; 4]> {
 
 /// Rotation matrix of a quaternion `(w, x, y, z)`, normalised first because text files round
 /// it; `None` for a zero or non-finite quaternion.
-fn rotation(q: [f64; 4]) -> Option<[[f64; 3]; 3]> {
+pub(crate) fn rotation(q: [f64; 4]) -> Option<[[f64; 3]; 3]> {
     let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
     if !(n.is_finite() && n > 0.0) {
         return None;

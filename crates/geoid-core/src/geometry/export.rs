@@ -983,24 +983,7 @@ mod tests {
 
     /// The rotation of a unit quaternion, as COLMAP (and the reader) build it.
     fn rotation_of(q: [f64; 4]) -> [[f64; 3]; 3] {
-        let [w, x, y, z] = q;
-        [
-            [
-                1.0 - 2.0 * (y * y + z * z),
-                2.0 * (x * y - w * z),
-                2.0 * (x * z + w * y),
-            ],
-            [
-                2.0 * (x * y + w * z),
-                1.0 - 2.0 * (x * x + z * z),
-                2.0 * (y * z - w * x),
-            ],
-            [
-                2.0 * (x * z - w * y),
-                2.0 * (y * z + w * x),
-                1.0 - 2.0 * (x * x + y * y),
-            ],
-        ]
+        crate::geometry::colmap::rotation(q).expect("a unit quaternion")
     }
 
     #[test]

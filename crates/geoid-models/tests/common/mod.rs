@@ -8,6 +8,32 @@ pub fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/marigold-tiny")
 }
 
+/// The tiny random VGGT fixture folder (the reference's oracle).
+pub fn vggt_fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/vggt-tiny")
+}
+
+/// The tiny VGGT's config (`config.json` holds it under `config`).
+pub fn tiny_vggt_config() -> geoid_models::models::vggt::VggtConfig {
+    let text = std::fs::read_to_string(vggt_fixture().join("config.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let cfg: geoid_models::models::vggt::VggtConfig =
+        serde_json::from_value(json["config"].clone()).unwrap();
+    cfg.validate().unwrap();
+    cfg
+}
+
+/// Max abs difference of two tensors of the same shape, in f64.
+pub fn max_abs(a: &tch::Tensor, b: &tch::Tensor) -> f64 {
+    assert_eq!(a.size(), b.size(), "shapes differ");
+    f64::try_from(
+        (a.to_kind(tch::Kind::Double) - b.to_kind(tch::Kind::Double))
+            .abs()
+            .max(),
+    )
+    .unwrap()
+}
+
 /// Copies a folder recursively.
 pub fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
