@@ -96,6 +96,9 @@ fn run_writes_everything_and_a_rerun_skips_every_stage() {
         "guided/img_003/metallic.exr",
         "summary.json",
         "manifest.json",
+        "report.html",
+        "report/img_000_photo.png",
+        "report/img_003_guided_roughness.png",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
@@ -110,6 +113,11 @@ fn run_writes_everything_and_a_rerun_skips_every_stage() {
         assert!(row["guided_mad"].as_f64().unwrap() > 0.0, "{s}");
     }
     assert!(skipped(&out).is_empty());
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("report/img_002_unguided_albedo.png") && html.contains("<td>albedo</td>"),
+        "{html}"
+    );
 
     let before = mtime(&out.join("guided/predictions.safetensors"));
     ok(&strs(&args));

@@ -29,8 +29,9 @@ use crate::progress::{bar, spinner};
 
 /// Writes OUT/geometry.safetensors (the views used), OUT/unguided/ and OUT/guided/ (per-view
 /// EXR + PNG and predictions.safetensors), OUT/consensus.safetensors (+ .json),
-/// OUT/summary.json (settings, MAD unguided vs guided per modality, counts, seconds per stage)
-/// and OUT/manifest.json (what each stage was computed from).
+/// OUT/summary.json (settings, MAD unguided vs guided per modality, counts, seconds per stage),
+/// OUT/report.html (the table and every view's photo beside its unguided and guided maps) and
+/// OUT/manifest.json (what each stage was computed from).
 #[derive(clap::Args)]
 pub struct Args {
     /// Folder of photos of one scene (.png, .jpg, .jpeg), each view named by its file stem.
@@ -332,12 +333,13 @@ pub fn run(a: Args) -> Result<()> {
     // Evaluation is cheap: always run.
     let t = Instant::now();
     let c = consensus_file::read(&a.out.join("consensus.safetensors"))?;
-    let score = |dir: &str| -> Result<_> {
+    let load_pass = |dir: &str| -> Result<_> {
         let path = a.out.join(dir).join("predictions.safetensors");
-        let p = read_predictions(&path)?.matched_to(&c.views, &path)?;
-        Ok(consistency(&c, &p, VoxelSet::Heldout)?)
+        Ok(read_predictions(&path)?.matched_to(&c.views, &path)?)
     };
-    let (before, after) = (score("unguided")?, score("guided")?);
+    let (unguided, guided) = (load_pass("unguided")?, load_pass("guided")?);
+    let before = consistency(&c, &unguided, VoxelSet::Heldout)?;
+    let after = consistency(&c, &guided, VoxelSet::Heldout)?;
     stages
         .seconds
         .insert("evaluation".into(), t.elapsed().as_secs_f64());
@@ -385,8 +387,31 @@ pub fn run(a: Args) -> Result<()> {
         skipped: stages.skipped,
     };
     write_json(&a.out.join("summary.json"), &summary)?;
+    let table: Vec<crate::report::Row> = summary
+        .consistency
+        .iter()
+        .map(|(m, r)| (m.clone(), r.unguided_mad, r.guided_mad))
+        .collect();
+    let settings = format!(
+        "{} views, {} steps at {} px, {} lr {}, guidance from {} of the steps, {} voxels ({} held out, {} scored)",
+        summary.views.len(),
+        summary.steps,
+        summary.processing_resolution,
+        summary.optimizer,
+        summary.lr,
+        summary.guide_from,
+        summary.voxels,
+        summary.heldout_voxels,
+        summary.voxels_scored
+    );
+    let by_name: Vec<InputImage> = c
+        .views
+        .iter()
+        .filter_map(|v| images.iter().find(|i| i.name == v.name).cloned())
+        .collect();
+    crate::report::write(&a.out, &by_name, &unguided, &guided, &table, &settings)?;
     eprintln!(
-        "outputs in {}: guided/, unguided/, consensus.safetensors, summary.json",
+        "outputs in {}: guided/, unguided/, consensus.safetensors, summary.json, report.html",
         a.out.display()
     );
     Ok(())
