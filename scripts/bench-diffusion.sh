@@ -10,18 +10,26 @@ eval "$(GEOID_DEV_TOOLS=1 bash scripts/torch-env.sh)"
 cargo build --release -q -p geoid-cli
 rounds=${ROUNDS:-3}
 runs=${RUNS:-3}
-args=("$@")
+# The device (default cpu) goes to both benchmarks explicitly; the other arguments as given.
 device=cpu
-for ((i = 0; i < ${#args[@]}; i++)); do
-  [ "${args[$i]}" = --device ] && device=${args[$((i + 1))]}
+args=()
+while [ $# -gt 0 ]; do
+  if [ "$1" = --device ]; then
+    [ $# -ge 2 ] || { echo "--device needs a value" >&2; exit 2; }
+    device=$2
+    shift 2
+  else
+    args+=("$1")
+    shift
+  fi
 done
-[ ${#args[@]} -eq 0 ] && args=(--device cpu)
+args+=(--device "$device")
 out=${OUT:-docs/bench/diffusion-${device%%:*}.json}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 for ((r = 0; r < rounds; r++)); do
   target/release/geoid -q bench diffusion --runs "$runs" --json "$work/geoid-$r.json" "${args[@]}"
-  python scripts/bench/diffusers_bench.py --runs "$runs" --json "$work/diffusers-$r.json" "${args[@]}" 2>/dev/null
+  python scripts/bench/diffusers_bench.py --runs "$runs" --json "$work/diffusers-$r.json" "${args[@]}" 2> >(grep -v "kept in float32" >&2)
 done
 python - "$work" "$rounds" "$out" <<'PY'
 import json, statistics, sys, platform, os

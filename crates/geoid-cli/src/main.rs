@@ -1,6 +1,7 @@
 //! `geoid`: consistent intrinsic decompositions (albedo, roughness, metallicity) across an
 //! unordered set of photos of one scene (Geo-ID). This binary only parses, wires and reports;
-//! the method lives in `geoid-core`.
+//! the method lives in `geoid-core` (geometry files, consensus, evaluation) and `geoid-models`
+//! (VGGT, Marigold, the guided sampler).
 
 mod commands;
 mod inputs;

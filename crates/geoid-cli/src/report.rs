@@ -24,7 +24,7 @@ fn thumb(map: &Map) -> Map {
     }
     let w = ((map.width as f64 * s).round() as usize).max(1);
     let h = ((map.height as f64 * s).round() as usize).max(1);
-    resize_bicubic(map, w, h)
+    resize_bicubic(map, w, h, true)
 }
 
 fn escape(s: &str) -> String {
@@ -63,7 +63,7 @@ pub fn write(
         );
     }
     html.push_str("</table><h2>Views</h2>");
-    for (i, img) in images.iter().enumerate() {
+    for img in images {
         let name = &img.name;
         let photo = read_image(&img.path)?;
         let photo_file = format!("{name}_photo.png");
@@ -87,7 +87,9 @@ pub fn write(
                 html.push_str("<span></span>");
             }
             for m in Modality::ALL {
-                let Some(map) = preds.get(m).and_then(|maps| maps.get(i)) else {
+                let index = preds.views.iter().position(|v| v.name == *name);
+                let Some(map) = index.and_then(|k| preds.get(m).and_then(|maps| maps.get(k)))
+                else {
                     html.push_str("<span>-</span>");
                     continue;
                 };

@@ -69,8 +69,9 @@ pub struct GuidedView {
     pub log: Vec<StepLog>,
 }
 
-/// Runs the guided pass of Marigold on every image that the consensus has a view for (by
-/// name), one view at a time; `progress` is called after each.
+/// Runs the guided pass of Marigold on every view of the consensus, in its order, each with
+/// the image of the same name from `images` (extra images are ignored), one view at a time;
+/// `progress` is called after each.
 pub fn guide_marigold(
     model: &Marigold,
     images: &[InputImage],
@@ -86,12 +87,11 @@ pub fn guide_marigold(
     let mut views = Vec::new();
     let mut maps: [Vec<Map>; 3] = Default::default();
     let mut logs = Vec::new();
-    for (k, img) in images.iter().enumerate() {
-        let Some(vi) = consensus.views.iter().position(|v| v.name == img.name) else {
+    for (vi, view) in consensus.views.iter().enumerate() {
+        let Some(img) = images.iter().find(|i| i.name == view.name) else {
             return Err(Error::Input(format!(
-                "{}: the consensus file has no view named '{}'; run geoid consensus on predictions of these images",
-                img.path.display(),
-                img.name
+                "the consensus has a view '{}' but no image of that name was given; pass the folder of the photos the consensus was made from",
+                view.name
             )));
         };
         let image = image_tensor(&img.path)?;
@@ -110,9 +110,11 @@ pub fn guide_marigold(
         let (image_latent, grid) = model.image_latents(&image, resolution, 1)?;
         let targets = vec![view_targets(consensus, vi, &grid, image_latent.device())?];
         let shape = [model.prediction_channels(), grid.latent.0, grid.latent.1];
+        // In the model's precision, as the unguided pass has it.
         let x_t = noise
-            .draw(k, &img.name, 1, &shape)?
-            .to_device(image_latent.device());
+            .draw(&img.name, 1, &shape)?
+            .to_device(image_latent.device())
+            .to_kind(model.kind());
         let guided = MarigoldGuided {
             model,
             image_latent,

@@ -33,9 +33,16 @@ pub fn offline() -> bool {
         .unwrap_or(false)
 }
 
-/// Whether `spec` reads as a Hub id (`owner/name`) rather than a path.
+/// Whether `spec` reads as a Hub id (`owner/name`) rather than a path: not when it starts like a
+/// path (`.`, `/`, `~`) or when its first component is a folder here (a mistyped path).
 pub fn is_hub_id(spec: &str) -> bool {
+    if spec.starts_with(['.', '/', '~']) {
+        return false;
+    }
     let parts: Vec<&str> = spec.split('/').collect();
+    if parts.first().is_some_and(|p| Path::new(p).is_dir()) {
+        return false;
+    }
     parts.len() == 2
         && parts.iter().all(|p| {
             !p.is_empty()

@@ -1,7 +1,8 @@
 //! geoid-models: the learned parts of Geo-ID on tch (libtorch).
 //!
-//! [`models`] holds the networks (UNet, VAE, CLIP text encoder), [`schedulers`] the samplers,
-//! [`pipelines`] the predictors assembled from them (Marigold IID Appearance). Every port mirrors
+//! [`models`] holds the networks (UNet, VAE, CLIP text encoder, VGGT), [`schedulers`] the
+//! samplers, [`pipelines`] what is assembled from them (VGGT geometry, Marigold IID Appearance),
+//! [`guidance`] the consensus-guided sampler of phase 3. Every port mirrors
 //! a reference implementation module for module, with the checkpoint's tensor names, and is
 //! checked against it in `tests/` on tiny random models.
 #![deny(missing_docs)]

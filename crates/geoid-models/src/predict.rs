@@ -102,14 +102,8 @@ pub enum NoiseSource {
 }
 
 impl NoiseSource {
-    /// Noise [members, C, h, w] for view `index` named `name`.
-    pub fn draw(
-        &mut self,
-        index: usize,
-        name: &str,
-        members: usize,
-        shape: &[i64],
-    ) -> Result<Tensor> {
+    /// Noise [members, C, h, w] for the view `name`.
+    pub fn draw(&mut self, name: &str, members: usize, shape: &[i64]) -> Result<Tensor> {
         match self {
             NoiseSource::Seeded(seed) => Ok(Tensor::stack(
                 &(0..members)
@@ -117,7 +111,7 @@ impl NoiseSource {
                     .collect::<Vec<_>>(),
                 0,
             )),
-            NoiseSource::File(f) => f.get(index, members, shape),
+            NoiseSource::File(f) => f.get(name, members, shape),
         }
     }
 }
@@ -183,7 +177,7 @@ pub fn predict_marigold(
         let grid = model.grid(h, w, model.resolution(opts))?;
         let shape = [model.prediction_channels(), grid.latent.0, grid.latent.1];
         let noise = (i..j)
-            .map(|k| noise.draw(k, &images[k].name, members, &shape))
+            .map(|k| noise.draw(&images[k].name, members, &shape))
             .collect::<Result<Vec<_>>>()?;
         let out = model.predict(&Tensor::cat(&batch, 0), &Tensor::cat(&noise, 0), opts)?;
         let t = model.targets.len() as i64;

@@ -158,6 +158,9 @@ impl Stages {
             self.seconds.insert(stage.to_string(), 0.0);
             return Ok(());
         }
+        // A stage being redone is not done: if this run is interrupted, the next one must not
+        // take the half-rewritten outputs for the old ones.
+        self.manifest.forget(stage)?;
         let t = Instant::now();
         f(&self.out).with_context(|| format!("stage {stage}"))?;
         let s = t.elapsed().as_secs_f64();
@@ -198,6 +201,8 @@ pub fn run(a: Args) -> Result<()> {
     }
     let mut fp_model = Fingerprint::new();
     fp_model
+        .str(env!("CARGO_PKG_VERSION"))
+        .str(&a.model.png_bits.to_string())
         .str(&a.model.weights)
         .str(a.model.variant.as_deref().unwrap_or(""))
         .str(&format!(
@@ -222,19 +227,30 @@ pub fn run(a: Args) -> Result<()> {
 
     // Geometry: the views used, by name, from the given file or from VGGT.
     let mut fp_geometry = Fingerprint::new();
-    fp_geometry.str(&names.join("\n"));
+    fp_geometry
+        .str(env!("CARGO_PKG_VERSION"))
+        .str(&names.join("\n"));
     match &a.geometry {
         Some(g) => {
             fp_geometry.str("file").path(g)?;
+            // A COLMAP model folder brings its dense depth maps from the workspace beside it.
+            let depth = g.parent().map(|p| p.join("stereo").join("depth_maps"));
+            if let Some(d) = depth.filter(|d| g.is_dir() && d.is_dir()) {
+                fp_geometry.path(&d)?;
+            }
         }
         None => {
             let file = weights_file(&a.vggt_weights)?;
-            fp_geometry.str("vggt").path(&file)?.str(&format!(
-                "{:?} {:?} {}",
-                a.vggt.config()?,
-                a.vggt.mode,
-                a.vggt.width
-            ));
+            fp_geometry
+                .str("vggt")
+                .str(&fp_images.hex())
+                .path(&file)?
+                .str(&format!(
+                    "{:?} {:?} {}",
+                    a.vggt.config()?,
+                    a.vggt.mode,
+                    a.vggt.width
+                ));
         }
     }
     let geometry_key = fp_geometry.hex();
@@ -264,26 +280,21 @@ pub fn run(a: Args) -> Result<()> {
         .str(&fp_images.hex())
         .str(&fp_model.hex())
         .hex();
-    stages.run(
-        "unguided",
-        &unguided_key,
-        &["unguided/predictions.safetensors"],
-        |out| {
-            let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
-            let pb = bar(images.len() as u64, "unguided pass");
-            let p = predict_marigold(&l.model, &images, &opts, &mut l.noise, |name| {
-                pb.set_message(format!("unguided pass ({name})"));
-                pb.inc(1);
-            })?;
-            pb.finish_and_clear();
-            write_predictions(&out.join("unguided"), &p, png)
-        },
-    )?;
+    stages.run("unguided", &unguided_key, &["unguided/views.json"], |out| {
+        let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
+        let pb = bar(images.len() as u64, "unguided pass");
+        let p = predict_marigold(&l.model, &images, &opts, &mut l.noise, |name| {
+            pb.set_message(format!("unguided pass ({name})"));
+            pb.inc(1);
+        })?;
+        pb.finish_and_clear();
+        write_predictions(&out.join("unguided"), &p, png)
+    })?;
 
     let settings = &a.consensus;
     let consensus_key = Fingerprint::new()
         .path(&a.out.join("geometry.safetensors"))?
-        .path(&a.out.join("unguided/predictions.safetensors"))?
+        .path(&a.out.join("unguided"))?
         .str(&format!("{:?}", settings.config()))
         .hex();
     stages.run(
@@ -293,7 +304,8 @@ pub fn run(a: Args) -> Result<()> {
         |out| {
             let pb = spinner("consensus");
             let g = geometry::file::read(&out.join("geometry.safetensors"))?;
-            let p = read_predictions(&out.join("unguided/predictions.safetensors"))?
+            // The folder form: it holds every view whatever their sizes.
+            let p = read_predictions(&out.join("unguided"))?
                 .matched_to(&g.views, &out.join("unguided"))?;
             let mut c = consensus::run_with_progress(g, &p, &settings.config(), &mut |s| {
                 pb.set_message(s.to_string())
@@ -313,28 +325,23 @@ pub fn run(a: Args) -> Result<()> {
         .str(&fp_model.hex())
         .str(&format!("{cfg:?}"))
         .hex();
-    stages.run(
-        "guided",
-        &guided_key,
-        &["guided/predictions.safetensors"],
-        |out| {
-            let c = consensus_file::read(&out.join("consensus.safetensors"))?;
-            let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
-            let pb = bar(images.len() as u64, "guided pass");
-            let (p, _) = guide_marigold(&l.model, &images, &c, &opts, &cfg, &mut l.noise, |v| {
-                pb.set_message(format!("guided pass ({})", v.name));
-                pb.inc(1);
-            })?;
-            pb.finish_and_clear();
-            write_predictions(&out.join("guided"), &p, png)
-        },
-    )?;
+    stages.run("guided", &guided_key, &["guided/views.json"], |out| {
+        let c = consensus_file::read(&out.join("consensus.safetensors"))?;
+        let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
+        let pb = bar(images.len() as u64, "guided pass");
+        let (p, _) = guide_marigold(&l.model, &images, &c, &opts, &cfg, &mut l.noise, |v| {
+            pb.set_message(format!("guided pass ({})", v.name));
+            pb.inc(1);
+        })?;
+        pb.finish_and_clear();
+        write_predictions(&out.join("guided"), &p, png)
+    })?;
 
     // Evaluation is cheap: always run.
     let t = Instant::now();
     let c = consensus_file::read(&a.out.join("consensus.safetensors"))?;
     let load_pass = |dir: &str| -> Result<_> {
-        let path = a.out.join(dir).join("predictions.safetensors");
+        let path = a.out.join(dir);
         Ok(read_predictions(&path)?.matched_to(&c.views, &path)?)
     };
     let (unguided, guided) = (load_pass("unguided")?, load_pass("guided")?);

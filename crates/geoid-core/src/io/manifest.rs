@@ -154,14 +154,22 @@ impl Manifest {
                 seconds,
             },
         );
+        self.save()
+    }
+
+    /// Forgets `stage` and writes the manifest: called before a stage is redone, so that an
+    /// interruption never leaves its old record next to half-rewritten outputs.
+    pub fn forget(&mut self, stage: &str) -> Result<()> {
+        if self.stages.remove(stage).is_some() {
+            self.save()?;
+        }
+        Ok(())
+    }
+
+    fn save(&self) -> Result<()> {
         let text = serde_json::to_string_pretty(&self.stages)
             .map_err(|e| Error::input(format!("manifest: {e}")))?;
         write_bytes_atomic(&self.path, text.as_bytes())
-    }
-
-    /// Forgets `stage` (its inputs changed upstream).
-    pub fn forget(&mut self, stage: &str) {
-        self.stages.remove(stage);
     }
 }
 
@@ -209,6 +217,9 @@ mod tests {
         assert_eq!(m.stages["predict"].seconds, 1.5);
         std::fs::remove_file(dir.path().join("out.txt")).unwrap();
         assert!(!m.is_done("predict", "k1"));
+        let mut m = Manifest::load(&path).unwrap();
+        m.forget("predict").unwrap();
+        assert!(Manifest::load(&path).unwrap().stages.is_empty());
         std::fs::write(&path, "not json").unwrap();
         assert!(Manifest::load(&path).unwrap().stages.is_empty());
     }

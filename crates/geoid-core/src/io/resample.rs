@@ -1,8 +1,9 @@
 //! Image resampling as Pillow does it (`Image.resize(..., BICUBIC)`): a separable bicubic
 //! filter (a = -0.5) whose support widens with the downscale factor, so shrinking is
 //! antialiased. VGGT's reference loader resizes with Pillow; doing the same keeps the geometry
-//! of a view on the grid the model was trained to see. Computed in f32 without Pillow's 8-bit
-//! intermediate rounding (results differ from Pillow's by at most about one 8-bit level).
+//! of a view on the grid the model was trained to see. Computed in f32; with `clamp01` each
+//! pass is clipped to [0, 1] as Pillow's 8-bit passes are (bicubic overshoots at hard edges by
+//! up to about 7 %), leaving only Pillow's 8-bit rounding as a difference.
 
 use crate::map::Map;
 
@@ -45,9 +46,10 @@ fn coefficients(input: usize, output: usize) -> Vec<(usize, Vec<f32>)> {
         .collect()
 }
 
-/// `map` resized to `width` x `height` (channels kept). A size equal to the input returns a
-/// copy untouched.
-pub fn resize_bicubic(map: &Map, width: usize, height: usize) -> Map {
+/// `map` resized to `width` x `height` (channels kept), each pass clipped to [0, 1] when
+/// `clamp01` (display images; leave it off for linear data). A size equal to the input returns
+/// a copy untouched.
+pub fn resize_bicubic(map: &Map, width: usize, height: usize, clamp01: bool) -> Map {
     let c = map.channels;
     let (w0, h0) = (map.width, map.height);
     if (w0, h0) == (width, height) {
@@ -68,6 +70,9 @@ pub fn resize_bicubic(map: &Map, width: usize, height: usize) -> Map {
             }
         }
     }
+    if clamp01 {
+        tmp.iter_mut().for_each(|v| *v = v.clamp(0.0, 1.0));
+    }
     // Vertical pass: [height, width, c].
     let cy = coefficients(h0, height);
     let mut data = vec![0f32; height * width * c];
@@ -79,6 +84,9 @@ pub fn resize_bicubic(map: &Map, width: usize, height: usize) -> Map {
                 *o += wk * s;
             }
         }
+    }
+    if clamp01 {
+        data.iter_mut().for_each(|v| *v = v.clamp(0.0, 1.0));
     }
     Map {
         width,
@@ -105,7 +113,7 @@ mod tests {
     #[test]
     fn halving_averages_with_the_widened_kernel_and_constants_stay_constant() {
         let flat = Map::filled(10, 6, 3, 0.25);
-        let r = resize_bicubic(&flat, 4, 3);
+        let r = resize_bicubic(&flat, 4, 3, false);
         assert_eq!((r.width, r.height, r.channels), (4, 3, 3));
         assert!(r.data.iter().all(|v| (v - 0.25).abs() < 1e-6));
         // A 1-row ramp 0..15 halved to 8: away from the borders (where the widened kernel is
@@ -117,14 +125,33 @@ mod tests {
             channels: 1,
             data: (0..16).map(|i| i as f32).collect(),
         };
-        let r = resize_bicubic(&ramp, 8, 1);
+        let r = resize_bicubic(&ramp, 8, 1, false);
         assert!(
             (r.data[3] - 6.5).abs() < 1e-5 && (r.data[4] - 8.5).abs() < 1e-5,
             "{:?}",
             r.data
         );
         assert!((r.data[2] - 4.5).abs() < 1e-5, "{:?}", r.data);
+        // A hard edge overshoots unclipped and stays in [0, 1] clipped.
+        let edge = Map {
+            width: 8,
+            height: 1,
+            channels: 1,
+            data: vec![0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0],
+        };
+        let up = resize_bicubic(&edge, 16, 1, false);
+        assert!(
+            up.data.iter().any(|&v| v > 1.0) && up.data.iter().any(|&v| v < 0.0),
+            "{:?}",
+            up.data
+        );
+        let up = resize_bicubic(&edge, 16, 1, true);
+        assert!(
+            up.data.iter().all(|&v| (0.0..=1.0).contains(&v)),
+            "{:?}",
+            up.data
+        );
         // Same size: untouched.
-        assert_eq!(resize_bicubic(&ramp, 16, 1).data, ramp.data);
+        assert_eq!(resize_bicubic(&ramp, 16, 1, false).data, ramp.data);
     }
 }

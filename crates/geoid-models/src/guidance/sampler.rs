@@ -87,7 +87,15 @@ pub fn loss_and_grad(
     let grad = Tensor::f_run_backward(&[&loss], &[&x], false, false)?
         .pop()
         .ok_or_else(|| Error::Input("no gradient".into()))?;
-    Ok((f64::try_from(&loss)?, grad, out.detach()))
+    let value = f64::try_from(&loss)?;
+    let grad_finite = bool::try_from(grad.isfinite().all())?;
+    if !value.is_finite() || !grad_finite {
+        return Err(Error::Input(format!(
+            "the consensus loss at timestep {t} is {value} and its gradient {}finite: the guided step would write NaN into the latent; in f16 use bf16 or f32, or lower --lr",
+            if grad_finite { "" } else { "not " }
+        )));
+    }
+    Ok((value, grad, out.detach()))
 }
 
 /// The loss alone (no gradient), e.g. to check that a step went down.

@@ -221,6 +221,11 @@ impl Marigold {
         })
     }
 
+    /// The precision the networks run in.
+    pub fn kind(&self) -> Kind {
+        self.kind
+    }
+
     /// The VAE's downscale factor.
     pub fn latent_factor(&self) -> i64 {
         self.vae.model.config.downscale_factor()

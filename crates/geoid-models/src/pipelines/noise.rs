@@ -54,11 +54,17 @@ impl NoiseFile {
         })
     }
 
-    /// The noise of view `index` for `members` ensemble members, checked against `shape`
-    /// [C, h, w]; returns [members, C, h, w].
-    pub fn get(&mut self, index: usize, members: usize, shape: &[i64]) -> Result<Tensor> {
-        let name = &self.names[index];
+    /// The noise of the view `name` for `members` ensemble members, checked against `shape`
+    /// [C, h, w]; returns [members, C, h, w]. The single `noise` tensor is indexed by the
+    /// view's position among all the images' names.
+    pub fn get(&mut self, name: &str, members: usize, shape: &[i64]) -> Result<Tensor> {
         let path = self.file.path().to_path_buf();
+        let index = self.names.iter().position(|n| n == name).ok_or_else(|| {
+            Error::format(
+                &path,
+                format!("has no noise for view {name} (not among the images it was opened for)"),
+            )
+        })?;
         let want: Vec<usize> = shape.iter().map(|&d| d as usize).collect();
         let (dims, data, label) = if self.file.info(name).is_some() {
             let (dims, data) = self.file.read_f32(name)?;

@@ -17,7 +17,15 @@ pub const CACHE_FILE: &str = "geoid_empty_prompt_embedding.safetensors";
 /// What the cached embedding was computed from; a mismatch recomputes it.
 fn fingerprint(weights: &Path, ids: &[i64]) -> Result<String> {
     let meta = std::fs::metadata(weights).map_err(|e| Error::io(weights, e))?;
-    Ok(format!("{} bytes, tokens {ids:?}", meta.len()))
+    let mtime = meta
+        .modified()
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_nanos());
+    Ok(format!(
+        "{} bytes, modified {mtime}, tokens {ids:?}",
+        meta.len()
+    ))
 }
 
 /// Candidate cache files: next to the weights, then the user cache.

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use geoid_core::camera::Camera;
 use geoid_core::geometry::Geometry;
 use geoid_core::grid::ViewGrid;
-use geoid_core::io::image::read_image;
+use geoid_core::io::image::{linear_to_srgb, read_image};
 use geoid_core::io::resample::resize_bicubic;
 use geoid_core::map::Map;
 use tch::{nn::VarStore, Device, Kind, Tensor};
@@ -73,7 +73,7 @@ pub fn preprocess(
     }
     let mut maps: Vec<(Map, ViewGrid)> = Vec::with_capacity(images.len());
     for img in images {
-        let map = read_image(&img.path)?;
+        let map = photo(&img.path)?;
         let map = if map.channels == 1 {
             Map {
                 width: map.width,
@@ -86,7 +86,7 @@ pub fn preprocess(
         };
         let (w, h) = (map.width, map.height);
         let (nw, nh) = resized_size(w, h, mode, width, patch);
-        let resized = resize_bicubic(&map, nw, nh);
+        let resized = resize_bicubic(&map, nw, nh, true);
         let mut grid = ViewGrid {
             name: img.name.clone(),
             image_width: w as u32,
@@ -130,6 +130,21 @@ pub fn preprocess(
         Tensor::from_slice(&data).reshape([s, 3, hmax as i64, wmax as i64]),
         grids,
     ))
+}
+
+/// A photo with values in [0, 1]: linear EXR is sRGB-encoded and clipped (VGGT, like the
+/// reference loader, sees display images).
+fn photo(path: &Path) -> Result<Map> {
+    let mut map = read_image(path)?;
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("exr"))
+    {
+        map.data
+            .iter_mut()
+            .for_each(|v| *v = linear_to_srgb(v.clamp(0.0, 1.0)));
+    }
+    Ok(map)
 }
 
 /// `m` centred in a `w` x `h` canvas of white, the grid's offsets moved with it.

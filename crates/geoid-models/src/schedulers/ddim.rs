@@ -72,7 +72,14 @@ impl DdimConfig {
 
     /// Reads `scheduler_config.json`, refusing what the port does not implement.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let cfg: Self = read_json(path)?;
+        let raw: serde_json::Value = read_json(path)?;
+        if let Some(class) = raw.get("_class_name").and_then(|c| c.as_str()) {
+            if class != "DDIMScheduler" {
+                return Err(unsupported(path, "_class_name", class));
+            }
+        }
+        let cfg: Self = serde_json::from_value(raw)
+            .map_err(|e| Error::format(path, format!("not a valid scheduler config: {e}")))?;
         if cfg.thresholding {
             return Err(unsupported(path, "thresholding", true));
         }
