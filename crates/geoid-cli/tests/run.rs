@@ -181,3 +181,37 @@ fn a_run_killed_in_the_guided_stage_resumes_there() {
     );
     assert!(out.join("guided/predictions.safetensors").is_file());
 }
+
+#[test]
+fn a_geometry_without_view_names_is_matched_to_the_photos_by_order() {
+    use geoid_core::io::safetensors::{SafetensorsFile, SafetensorsWriter, TensorData};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let model = scene(d);
+    // The same geometry with its `views` metadata stripped, as an imported npz arrives.
+    let mut f = SafetensorsFile::open(&d.join("geometry.safetensors")).unwrap();
+    let names: Vec<String> = f.names().map(str::to_string).collect();
+    let tensors: Vec<(String, Vec<usize>, Vec<f32>)> = names
+        .iter()
+        .map(|n| {
+            let (shape, data) = f.read_f32(n).unwrap();
+            (n.clone(), shape, data)
+        })
+        .collect();
+    let mut w = SafetensorsWriter::new();
+    for (n, shape, data) in &tensors {
+        w.add(n, shape, TensorData::F32(data));
+    }
+    w.write(&d.join("bare.safetensors")).unwrap();
+    let out = d.join("run");
+    let mut args = run_args(d, out.to_str().unwrap(), model.to_str().unwrap(), "2");
+    let g = args.iter().position(|a| a == "--geometry").unwrap();
+    args[g + 1] = d.join("bare.safetensors").to_str().unwrap().to_string();
+    ok(&strs(&args));
+    let s = summary(&out);
+    assert_eq!(
+        s["views"],
+        serde_json::json!(["img_000", "img_001", "img_002", "img_003"])
+    );
+    assert!(s["voxels_scored"].as_u64().unwrap() > 10, "{s}");
+}

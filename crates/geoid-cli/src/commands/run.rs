@@ -105,7 +105,31 @@ fn select(images: Vec<InputImage>, views: Option<usize>, seed: u64) -> Result<Ve
 }
 
 /// The geometry of exactly `images`, by name.
-fn geometry_of(g: Geometry, images: &[InputImage], source: &Path) -> Result<Geometry> {
+fn geometry_of(mut g: Geometry, images: &[InputImage], source: &Path) -> Result<Geometry> {
+    // A file without view names (a VGGT npz) covers the images in their sorted order.
+    let unnamed = g
+        .views
+        .iter()
+        .enumerate()
+        .all(|(i, v)| v.name == geoid_core::grid::ViewGrid::default_name(i));
+    if unnamed && g.num_views() == images.len() {
+        tracing::warn!(
+            "{}: views carry no names or grid maps; taken to be the {} images in sorted order, each grid covering its whole image",
+            source.display(),
+            images.len()
+        );
+        let (gw, gh) = (g.width, g.height);
+        for (v, img) in g.views.iter_mut().zip(images) {
+            let photo = geoid_core::io::image::read_image(&img.path)?;
+            *v = geoid_core::grid::ViewGrid::whole_image(
+                img.name.clone(),
+                photo.width as u32,
+                photo.height as u32,
+                gw,
+                gh,
+            );
+        }
+    }
     let idx = images
         .iter()
         .map(|img| {
