@@ -14,8 +14,8 @@ use geoid_models::predict::InputImage;
 /// Longer side of the thumbnails.
 const THUMB: usize = 256;
 
-/// One modality's row of the table: (name, unguided MAD, guided MAD).
-pub type Row = (String, f64, f64);
+/// One modality's row of the table: (name, unguided MAD, guided MAD, change in percent).
+pub type Row = (String, f64, f64, f64);
 
 fn thumb(map: &Map) -> Map {
     let s = THUMB as f64 / map.width.max(map.height) as f64;
@@ -54,8 +54,7 @@ pub fn write(
     );
     let _ = write!(html, "<h1>geoid run</h1><p>{}</p>", escape(settings));
     html.push_str("<h2>Held-out consistency (MAD, lower is more consistent)</h2><table><tr><th>modality</th><th>unguided</th><th>guided</th><th>change</th></tr>");
-    for (m, u, g) in rows {
-        let change = 100.0 * (g - u) / u.max(f64::MIN_POSITIVE);
+    for (m, u, g, change) in rows {
         let _ = write!(
             html,
             "<tr><td>{}</td><td>{u:.5}</td><td>{g:.5}</td><td>{change:+.1}%</td></tr>",

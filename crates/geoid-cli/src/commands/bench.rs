@@ -67,7 +67,8 @@ struct Row {
     median_peak_rss_mb: Option<f64>,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// Median (NaN for no values); the benchmarks report medians.
+pub(super) fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     if n == 0 {

@@ -14,6 +14,7 @@ use geoid_models::models::vae::{AutoencoderKL, VaeConfig};
 use geoid_models::tch::{self, nn::VarStore, Device, Tensor};
 use serde::Serialize;
 
+use super::bench::median;
 use crate::inputs::write_json;
 
 /// Options of `geoid bench diffusion`.
@@ -51,16 +52,6 @@ struct Row {
     runs: usize,
     median_seconds: f64,
     all_seconds: Vec<f64>,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 fn sync(device: Device) {

@@ -44,16 +44,7 @@ impl VggtArgs {
         let Some(path) = &self.vggt_config else {
             return Ok(VggtConfig::vggt_1b());
         };
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let value: serde_json::Value =
-            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-        let value = value.get("config").cloned().unwrap_or(value);
-        let cfg: VggtConfig = serde_json::from_value(value)
-            .with_context(|| format!("{}: not a VGGT config", path.display()))?;
-        cfg.validate()
-            .with_context(|| format!("{}", path.display()))?;
-        Ok(cfg)
+        Ok(VggtConfig::from_file(path)?)
     }
 
     /// Runs VGGT on `images`.

@@ -99,8 +99,8 @@ fn select(images: Vec<InputImage>, views: Option<usize>, seed: u64) -> Result<Ve
     if v >= images.len() {
         return Ok(images);
     }
-    let mut picked = SplitMix64::new(seed).choose(images.len(), v);
-    picked.sort_unstable();
+    // `choose` returns the indices sorted, so the views keep their name order.
+    let picked = SplitMix64::new(seed).choose(images.len(), v);
     Ok(picked.into_iter().map(|i| images[i].clone()).collect())
 }
 
@@ -421,7 +421,7 @@ pub fn run(a: Args) -> Result<()> {
     let table: Vec<crate::report::Row> = summary
         .consistency
         .iter()
-        .map(|(m, r)| (m.clone(), r.unguided_mad, r.guided_mad))
+        .map(|(m, r)| (m.clone(), r.unguided_mad, r.guided_mad, r.change_percent))
         .collect();
     let settings = format!(
         "{} views, {} steps at {} px, {} lr {}, guidance from {} of the steps, {} voxels ({} held out, {} scored)",

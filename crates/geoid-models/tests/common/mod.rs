@@ -15,12 +15,7 @@ pub fn vggt_fixture() -> PathBuf {
 
 /// The tiny VGGT's config (`config.json` holds it under `config`).
 pub fn tiny_vggt_config() -> geoid_models::models::vggt::VggtConfig {
-    let text = std::fs::read_to_string(vggt_fixture().join("config.json")).unwrap();
-    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let cfg: geoid_models::models::vggt::VggtConfig =
-        serde_json::from_value(json["config"].clone()).unwrap();
-    cfg.validate().unwrap();
-    cfg
+    geoid_models::models::vggt::VggtConfig::from_file(&vggt_fixture().join("config.json")).unwrap()
 }
 
 /// Max abs difference of two tensors of the same shape, in f64.

@@ -188,9 +188,12 @@ impl VggtConfig {
     }
 
     /// Reads a config JSON with the fields of [`VggtConfig`] (missing ones take the VGGT-1B
-    /// values) and checks it.
+    /// values), at the top level or under a `config` key (the fixture's form), and checks it.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let cfg: Self = read_json(path)?;
+        let value: serde_json::Value = read_json(path)?;
+        let value = value.get("config").cloned().unwrap_or(value);
+        let cfg: Self = serde_json::from_value(value)
+            .map_err(|e| Error::format(path, format!("not a VGGT config: {e}")))?;
         cfg.validate()
             .map_err(|e| Error::format(path, e.to_string()))?;
         Ok(cfg)
