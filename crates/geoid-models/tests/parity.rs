@@ -14,6 +14,7 @@ use common::{fixture, max_abs, model_copy};
 
 use geoid_models::device::Precision;
 use geoid_models::pipelines::marigold::{Marigold, MarigoldOptions};
+use geoid_models::pipelines::tokenizer::ClipTokenizer;
 use geoid_models::pipelines::{components, text_cache};
 use geoid_models::schedulers::{DdimConfig, DdimScheduler};
 use tch::{Device, Tensor};
@@ -105,15 +106,13 @@ fn ddim_linspace_sample_prediction_matches_diffusers() {
 fn empty_prompt_embedding_matches_transformers() {
     let o = oracle();
     let root = fixture().join("model");
-    let (bos, eos) = components::clip_special_tokens(&root.join("tokenizer")).unwrap();
+    let ids = ClipTokenizer::from_dir(&root.join("tokenizer"))
+        .unwrap()
+        .encode("");
     let want_ids = Vec::<i64>::try_from(get(&o, "text.input_ids").flatten(0, -1)).unwrap();
-    assert_eq!(vec![bos, eos], want_ids);
+    assert_eq!(ids, want_ids);
     let te = components::text_encoder(&root.join("text_encoder"), None, Device::Cpu).unwrap();
-    let emb = tch::no_grad(|| {
-        te.model
-            .forward(&Tensor::from_slice(&[bos, eos]).unsqueeze(0))
-    })
-    .unwrap();
+    let emb = tch::no_grad(|| te.model.forward(&Tensor::from_slice(&ids).unsqueeze(0))).unwrap();
     let err = max_abs(&emb, get(&o, "text.embedding"));
     report(err);
     assert!(err < TOL, "text embedding: max abs {err}");
@@ -186,7 +185,7 @@ fn whole_pipeline_matches_diffusers() {
     let cache = model
         .path()
         .join("text_encoder")
-        .join(text_cache::CACHE_FILE);
+        .join(text_cache::cache_file("empty"));
     assert!(cache.is_file());
     let again = Marigold::load(model.path(), Device::Cpu, Precision::F32, None).unwrap();
     let out2 = again

@@ -124,6 +124,17 @@ impl UNetConfig {
         }
     }
 
+    /// Stable Diffusion 2.1 (`stabilityai/stable-diffusion-2-1`, with its upcast attention)
+    /// with RGB<->X's 8 input channels (noise and image latent) and 4 output channels.
+    pub fn rgb_to_x() -> Self {
+        Self {
+            in_channels: 8,
+            out_channels: 4,
+            upcast_attention: true,
+            ..Self::marigold_iid_appearance()
+        }
+    }
+
     /// Reads `config.json`, refusing what the port does not implement.
     pub fn from_file(path: &Path) -> Result<Self> {
         let cfg: Self = read_json(path)?;

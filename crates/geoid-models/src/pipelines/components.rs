@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use tch::{nn::VarStore, Device};
 
 use crate::device::Precision;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::models::clip::{ClipTextConfig, ClipTextModel};
 use crate::models::unet::{UNet2DConditionModel, UNetConfig};
 use crate::models::vae::{AutoencoderKL, VaeConfig};
@@ -138,34 +138,33 @@ pub fn text_encoder(
     )
 }
 
-/// The ids of the begin- and end-of-text tokens of the CLIP tokenizer in `dir`: all an empty
-/// prompt tokenises to. Read from `vocab.json`, or from `tokenizer.json` when only that exists.
-pub fn clip_special_tokens(dir: &Path) -> Result<(i64, i64)> {
-    let (bos, eos) = ("<|startoftext|>", "<|endoftext|>");
-    let vocab_path = dir.join("vocab.json");
-    let (path, vocab) = if vocab_path.is_file() {
-        let v: serde_json::Value = crate::config::read_json(&vocab_path)?;
-        (vocab_path, v)
-    } else {
-        let path = dir.join("tokenizer.json");
-        let v: serde_json::Value = crate::config::read_json(&path)?;
-        let mut vocab = v["model"]["vocab"].clone();
-        if let (Some(map), Some(added)) = (vocab.as_object_mut(), v["added_tokens"].as_array()) {
-            for t in added {
-                if let (Some(c), Some(id)) = (t["content"].as_str(), t["id"].as_i64()) {
-                    map.insert(c.to_string(), id.into());
-                }
-            }
-        }
-        (path, vocab)
+/// A UNet and a VAE of the given architectures with random weights, frozen at `precision`:
+/// what the benchmarks run, which need the shapes and the arithmetic but no checkpoint.
+pub fn random_pair(
+    device: Device,
+    precision: Precision,
+    unet: &UNetConfig,
+    vae: &VaeConfig,
+) -> Result<(Loaded<UNet2DConditionModel>, Loaded<AutoencoderKL>)> {
+    let finish = |mut vs: VarStore| {
+        vs.set_kind(precision.kind());
+        vs.freeze();
+        vs
     };
-    let id = |tok: &str| {
-        vocab[tok].as_i64().ok_or_else(|| {
-            Error::format(
-                &path,
-                format!("the tokenizer has no {tok} token: not a CLIP tokenizer"),
-            )
-        })
-    };
-    Ok((id(bos)?, id(eos)?))
+    let unet_vs = VarStore::new(device);
+    let unet = UNet2DConditionModel::new(unet_vs.root(), unet)?;
+    let vae_vs = VarStore::new(device);
+    let vae = AutoencoderKL::new(vae_vs.root(), vae);
+    Ok((
+        Loaded {
+            model: unet,
+            vs: finish(unet_vs),
+            file: PathBuf::new(),
+        },
+        Loaded {
+            model: vae,
+            vs: finish(vae_vs),
+            file: PathBuf::new(),
+        },
+    ))
 }

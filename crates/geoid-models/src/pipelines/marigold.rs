@@ -189,27 +189,15 @@ impl Marigold {
     pub fn random(device: Device, precision: Precision) -> Result<Self> {
         use crate::models::unet::UNetConfig;
         use crate::models::vae::VaeConfig;
-        let finish = |mut vs: tch::nn::VarStore| {
-            vs.set_kind(precision.kind());
-            vs.freeze();
-            vs
-        };
-        let unet_vs = tch::nn::VarStore::new(device);
-        let unet =
-            UNet2DConditionModel::new(unet_vs.root(), &UNetConfig::marigold_iid_appearance())?;
-        let vae_vs = tch::nn::VarStore::new(device);
-        let vae = AutoencoderKL::new(vae_vs.root(), &VaeConfig::stable_diffusion_2());
+        let (unet, vae) = components::random_pair(
+            device,
+            precision,
+            &UNetConfig::marigold_iid_appearance(),
+            &VaeConfig::stable_diffusion_2(),
+        )?;
         Ok(Self {
-            unet: Loaded {
-                model: unet,
-                vs: finish(unet_vs),
-                file: PathBuf::new(),
-            },
-            vae: Loaded {
-                model: vae,
-                vs: finish(vae_vs),
-                file: PathBuf::new(),
-            },
+            unet,
+            vae,
             scheduler: DdimConfig::marigold(),
             empty_text: Tensor::randn([1, 2, 1024], (precision.kind(), device)),
             targets: vec!["albedo".into(), "material".into()],

@@ -1,6 +1,6 @@
-//! The empty-prompt text embedding, computed once per text encoder and kept next to its
-//! weights (or in the user's cache when that folder is read-only), so later runs neither load
-//! nor run the 1.3 GB encoder.
+//! Prompt embeddings (Marigold's empty prompt, RGB<->X's five), computed once per text encoder
+//! and kept next to its weights (or in the user's cache when that folder is read-only), so
+//! later runs neither load nor run the 1.3 GB encoder.
 
 use std::path::{Path, PathBuf};
 
@@ -9,10 +9,13 @@ use geoid_core::rng::hash_str;
 use tch::{Device, Kind, Tensor};
 
 use super::components;
+use super::tokenizer::ClipTokenizer;
 use crate::error::{Error, Result};
 
-/// File name of the cached embedding.
-pub const CACHE_FILE: &str = "geoid_empty_prompt_embedding.safetensors";
+/// File name of the cached embedding of the prompt labelled `label` (e.g. `empty`).
+pub fn cache_file(label: &str) -> String {
+    format!("geoid_{label}_prompt_embedding.safetensors")
+}
 
 /// What the cached embedding was computed from; a mismatch recomputes it.
 fn fingerprint(weights: &Path, ids: &[i64]) -> Result<String> {
@@ -29,8 +32,8 @@ fn fingerprint(weights: &Path, ids: &[i64]) -> Result<String> {
 }
 
 /// Candidate cache files: next to the weights, then the user cache.
-fn candidates(model_root: &Path) -> Vec<PathBuf> {
-    let mut out = vec![model_root.join("text_encoder").join(CACHE_FILE)];
+fn candidates(model_root: &Path, label: &str) -> Vec<PathBuf> {
+    let mut out = vec![model_root.join("text_encoder").join(cache_file(label))];
     let base = std::env::var_os("XDG_CACHE_HOME")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")));
@@ -42,55 +45,75 @@ fn candidates(model_root: &Path) -> Vec<PathBuf> {
         out.push(
             base.join("geoid")
                 .join("text-embeddings")
-                .join(format!("{key}.safetensors")),
+                .join(format!("{key}-{label}.safetensors")),
         );
     }
     out
 }
 
 /// The last hidden state [1, L, D] (f32, CPU) of the empty prompt for the pipeline at
-/// `model_root`: from the cache when it matches the text encoder's weights, else computed and
-/// cached.
+/// `model_root`, tokenised without padding (`[BOS, EOS]`), as Marigold conditions on it.
 pub fn empty_prompt_embedding(model_root: &Path, variant: Option<&str>) -> Result<Tensor> {
+    let tokenizer = ClipTokenizer::from_dir(&model_root.join("tokenizer"))?;
+    let ids = tokenizer.encode("");
+    prompt_embeddings(model_root, variant, &[("empty", ids)])?
+        .pop()
+        .ok_or_else(|| Error::Input("no prompt embedded".into()))
+}
+
+/// The last hidden states [1, L, D] (f32, CPU) of the token sequences `prompts` (a label for
+/// the cache file, the ids): each from the cache when it matches the text encoder's weights,
+/// else computed - the encoder is loaded only when one is missing - and cached.
+pub fn prompt_embeddings(
+    model_root: &Path,
+    variant: Option<&str>,
+    prompts: &[(&str, Vec<i64>)],
+) -> Result<Vec<Tensor>> {
     let te_dir = model_root.join("text_encoder");
     let weights =
         crate::weights::component_file(&te_dir, components::TRANSFORMERS_WEIGHTS, variant)?;
-    let (bos, eos) = components::clip_special_tokens(&model_root.join("tokenizer"))?;
-    let ids = [bos, eos];
-    let print = fingerprint(&weights, &ids)?;
-    let places = candidates(model_root);
-    for path in &places {
-        if let Some(t) = read_cached(path, &print) {
-            tracing::debug!("empty-prompt embedding from {}", path.display());
-            return Ok(t);
+    let mut encoder = None;
+    let mut out = Vec::with_capacity(prompts.len());
+    for (label, ids) in prompts {
+        let print = fingerprint(&weights, ids)?;
+        let places = candidates(model_root, label);
+        if let Some(t) = places.iter().find_map(|p| read_cached(p, &print)) {
+            tracing::debug!("{label} prompt embedding from the cache");
+            out.push(t);
+            continue;
         }
+        let enc = match encoder.take() {
+            Some(e) => e,
+            None => {
+                tracing::info!("computing prompt embeddings with {}", weights.display());
+                components::text_encoder(&te_dir, variant, Device::Cpu)?
+            }
+        };
+        let emb = tch::no_grad(|| enc.model.forward(&Tensor::from_slice(ids).unsqueeze(0)))?;
+        encoder = Some(enc);
+        let emb = emb.to_kind(Kind::Float).contiguous();
+        write_cache(&places, &print, &emb)?;
+        out.push(emb);
     }
-    tracing::info!(
-        "computing the empty-prompt embedding with {}",
-        weights.display()
-    );
-    let encoder = components::text_encoder(&te_dir, variant, Device::Cpu)?;
-    let emb = tch::no_grad(|| {
-        encoder
-            .model
-            .forward(&Tensor::from_slice(&ids).unsqueeze(0))
-    })?;
-    let emb = emb.to_kind(Kind::Float).contiguous();
+    Ok(out)
+}
+
+fn write_cache(places: &[PathBuf], print: &str, emb: &Tensor) -> Result<()> {
     let shape: Vec<usize> = emb.size().iter().map(|&d| d as usize).collect();
     let data = Vec::<f32>::try_from(emb.flatten(0, -1))?;
-    for path in &places {
+    for path in places {
         let mut w = SafetensorsWriter::new();
         w.add("embedding", &shape, TensorData::F32(&data));
-        w.metadata("source", print.clone());
+        w.metadata("source", print.to_string());
         match w.write(path) {
             Ok(()) => {
-                tracing::debug!("cached the empty-prompt embedding in {}", path.display());
+                tracing::debug!("cached the prompt embedding in {}", path.display());
                 break;
             }
             Err(e) => tracing::debug!("cannot cache the embedding at {}: {e}", path.display()),
         }
     }
-    Ok(emb)
+    Ok(())
 }
 
 fn read_cached(path: &Path, print: &str) -> Option<Tensor> {

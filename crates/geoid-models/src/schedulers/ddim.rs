@@ -78,6 +78,17 @@ impl DdimConfig {
                 return Err(unsupported(path, "_class_name", class));
             }
         }
+        Self::from_value(path, raw)
+    }
+
+    /// A DDIM built from the config of any diffusers scheduler, as `DDIMScheduler.from_config`
+    /// does: the fields DDIM knows are taken, the others ignored. RGB<->X's demo builds its
+    /// sampler this way.
+    pub fn from_any_scheduler_file(path: &Path) -> Result<Self> {
+        Self::from_value(path, read_json(path)?)
+    }
+
+    fn from_value(path: &Path, raw: serde_json::Value) -> Result<Self> {
         let cfg: Self = serde_json::from_value(raw)
             .map_err(|e| Error::format(path, format!("not a valid scheduler config: {e}")))?;
         if cfg.thresholding {

@@ -8,6 +8,11 @@ pub fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/marigold-tiny")
 }
 
+/// The tiny random RGB<->X fixture folder.
+pub fn rgbx_fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/rgbx-tiny")
+}
+
 /// The tiny random VGGT fixture folder (the reference's oracle).
 pub fn vggt_fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/vggt-tiny")
@@ -45,7 +50,12 @@ pub fn copy_dir(from: &Path, to: &Path) {
 /// A private copy of the tiny model, so that the embedding cache the pipeline writes next to
 /// the weights stays out of the repository.
 pub fn model_copy() -> tempfile::TempDir {
+    model_copy_of(&fixture())
+}
+
+/// A private copy of the `model/` folder of the fixture `fixture`.
+pub fn model_copy_of(fixture: &Path) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
-    copy_dir(&fixture().join("model"), dir.path());
+    copy_dir(&fixture.join("model"), dir.path());
     dir
 }

@@ -1,0 +1,344 @@
+//! The CLIP tokenizer (byte-level BPE with an end-of-word suffix), as transformers'
+//! `CLIPTokenizer` reads a diffusers `tokenizer/` folder: `vocab.json` + `merges.txt`, or the
+//! single `tokenizer.json`, with `tokenizer_config.json` for the padding token and length.
+//! Text conditioning of RGB<->X goes through it, so its ids must be the reference's exactly.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use regex::Regex;
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+
+const BOS: &str = "<|startoftext|>";
+const EOS: &str = "<|endoftext|>";
+const END_OF_WORD: &str = "</w>";
+
+/// CLIP's pre-tokenizer (the special tokens are cut out before it runs): English
+/// contractions, runs of letters, single digits, runs of other non-space characters.
+const PATTERN: &str = r"'s|'t|'re|'ve|'m|'ll|'d|\p{L}+|\p{N}|[^\s\p{L}\p{N}]+";
+
+/// A loaded CLIP tokenizer.
+#[derive(Debug)]
+pub struct ClipTokenizer {
+    vocab: HashMap<String, i64>,
+    ranks: HashMap<(String, String), usize>,
+    byte_symbols: Vec<char>,
+    pattern: Regex,
+    /// The special tokens' texts and ids (begin, end, padding, unknown).
+    specials: Vec<(String, i64)>,
+    /// Begin-of-text id.
+    pub bos: i64,
+    /// End-of-text id (also the unknown token).
+    pub eos: i64,
+    /// Padding id.
+    pub pad: i64,
+    /// Length every encoding is padded or truncated to.
+    pub max_length: usize,
+}
+
+/// The 256 printable characters byte-level BPE writes bytes as (GPT-2's table): printable
+/// Latin-1 bytes stand for themselves, the others are moved to 256 and up, in byte order.
+fn byte_symbols() -> Vec<char> {
+    let printable = |b: u32| (0x21..=0x7e).contains(&b) || (0xa1..=0xac).contains(&b) || b >= 0xae;
+    let mut next = 256u32;
+    (0u32..256)
+        .map(|b| {
+            let c = if printable(b) {
+                b
+            } else {
+                next += 1;
+                next - 1
+            };
+            char::from_u32(c).unwrap_or(' ')
+        })
+        .collect()
+}
+
+/// The text of `v` when it is a string, or its `content` when it is an added-token object.
+fn token_text(v: &Value) -> Option<&str> {
+    v.as_str().or_else(|| v["content"].as_str())
+}
+
+impl ClipTokenizer {
+    /// Reads the tokenizer in `dir`.
+    pub fn from_dir(dir: &Path) -> Result<Self> {
+        let (vocab, merges) = if dir.join("vocab.json").is_file() {
+            read_vocab_and_merges(dir)?
+        } else {
+            read_tokenizer_json(&dir.join("tokenizer.json"))?
+        };
+        let config_path = dir.join("tokenizer_config.json");
+        let config: Value = if config_path.is_file() {
+            crate::config::read_json(&config_path)?
+        } else {
+            Value::Null
+        };
+        let source = || {
+            if dir.join("vocab.json").is_file() {
+                dir.join("vocab.json")
+            } else {
+                dir.join("tokenizer.json")
+            }
+        };
+        let id = |tok: &str, what: &str| -> Result<i64> {
+            vocab.get(tok).copied().ok_or_else(|| {
+                Error::format(
+                    &source(),
+                    format!("the tokenizer has no {what} token '{tok}': not a CLIP tokenizer"),
+                )
+            })
+        };
+        let pad_text = token_text(&config["pad_token"]).unwrap_or(EOS).to_string();
+        let unk_text = token_text(&config["unk_token"]).unwrap_or(EOS).to_string();
+        let mut specials = vec![(BOS.to_string(), id(BOS, "begin-of-text")?)];
+        for (text, what) in [
+            (EOS, "end-of-text"),
+            (&pad_text, "padding"),
+            (&unk_text, "unknown"),
+        ] {
+            if !specials.iter().any(|(s, _)| s == text) {
+                specials.push((text.to_string(), id(text, what)?));
+            }
+        }
+        let max_length = config["model_max_length"]
+            .as_u64()
+            .filter(|&n| (2..=4096).contains(&n))
+            .unwrap_or(77) as usize;
+        let ranks = merges
+            .into_iter()
+            .enumerate()
+            .map(|(rank, pair)| (pair, rank))
+            .collect();
+        Ok(Self {
+            bos: id(BOS, "begin-of-text")?,
+            eos: id(EOS, "end-of-text")?,
+            pad: id(&pad_text, "padding")?,
+            specials,
+            vocab,
+            ranks,
+            byte_symbols: byte_symbols(),
+            pattern: Regex::new(PATTERN).map_err(|e| Error::Input(e.to_string()))?,
+            max_length,
+        })
+    }
+
+    /// The ids of `text`: begin-of-text, the tokens (truncated to fit), end-of-text, then
+    /// padding up to `max_length` - what the reference passes with `padding="max_length"`.
+    pub fn encode_padded(&self, text: &str) -> Vec<i64> {
+        let mut ids = self.encode(text);
+        ids.resize(self.max_length, self.pad);
+        ids
+    }
+
+    /// The ids of `text` without padding, truncated to `max_length`. The special tokens are
+    /// cut out of the raw text first, as transformers does with its added tokens (so with
+    /// Stable Diffusion 2's padding token "!", every "!" in a prompt is that token).
+    pub fn encode(&self, text: &str) -> Vec<i64> {
+        let mut ids = vec![self.bos];
+        let mut rest = text;
+        while !rest.is_empty() {
+            let next = self
+                .specials
+                .iter()
+                .filter_map(|(s, id)| rest.find(s.as_str()).map(|at| (at, s.len(), *id)))
+                .min_by_key(|&(at, len, _)| (at, std::cmp::Reverse(len)));
+            let (plain, special) = match next {
+                Some((at, len, id)) => (&rest[..at], Some((len, id))),
+                None => (rest, None),
+            };
+            self.encode_plain(plain, &mut ids);
+            match special {
+                Some((len, id)) => {
+                    ids.push(id);
+                    rest = &rest[plain.len() + len..];
+                }
+                None => rest = "",
+            }
+        }
+        ids.truncate(self.max_length - 1);
+        ids.push(self.eos);
+        ids
+    }
+
+    /// Lower-cases, pre-tokenises and merges text that holds no special token.
+    fn encode_plain(&self, text: &str, ids: &mut Vec<i64>) {
+        let lower = text.to_lowercase();
+        for m in self.pattern.find_iter(&lower) {
+            let symbols: String = m
+                .as_str()
+                .bytes()
+                .map(|b| self.byte_symbols[b as usize])
+                .collect();
+            ids.extend(
+                self.bpe(&symbols)
+                    .iter()
+                    .map(|t| self.vocab.get(t).copied().unwrap_or(self.eos)),
+            );
+        }
+    }
+
+    /// Byte-pair merges of one pre-token (already in byte symbols): the pair with the lowest
+    /// merge rank is joined everywhere, until no pair has a rank.
+    fn bpe(&self, token: &str) -> Vec<String> {
+        let mut word: Vec<String> = token.chars().map(String::from).collect();
+        if let Some(last) = word.last_mut() {
+            last.push_str(END_OF_WORD);
+        }
+        loop {
+            let best = word
+                .windows(2)
+                .filter_map(|p| {
+                    self.ranks
+                        .get(&(p[0].clone(), p[1].clone()))
+                        .map(|&r| (r, p))
+                })
+                .min_by_key(|&(r, _)| r)
+                .map(|(_, p)| (p[0].clone(), p[1].clone()));
+            let Some((first, second)) = best else { break };
+            let mut merged = Vec::with_capacity(word.len());
+            let mut i = 0;
+            while i < word.len() {
+                if i + 1 < word.len() && word[i] == first && word[i + 1] == second {
+                    merged.push(format!("{first}{second}"));
+                    i += 2;
+                } else {
+                    merged.push(word[i].clone());
+                    i += 1;
+                }
+            }
+            word = merged;
+            if word.len() == 1 {
+                break;
+            }
+        }
+        word
+    }
+}
+
+type VocabAndMerges = (HashMap<String, i64>, Vec<(String, String)>);
+
+fn parse_vocab(path: &Path, v: &Value) -> Result<HashMap<String, i64>> {
+    let map = v
+        .as_object()
+        .ok_or_else(|| Error::format(path, "the vocabulary is not a JSON object"))?;
+    map.iter()
+        .map(|(k, id)| {
+            id.as_i64()
+                .map(|id| (k.clone(), id))
+                .ok_or_else(|| Error::format(path, format!("token '{k}' has no integer id")))
+        })
+        .collect()
+}
+
+fn parse_merge(path: &Path, line: &str) -> Result<(String, String)> {
+    let mut parts = line.split(' ');
+    match (parts.next(), parts.next(), parts.next()) {
+        (Some(a), Some(b), None) if !a.is_empty() && !b.is_empty() => {
+            Ok((a.to_string(), b.to_string()))
+        }
+        _ => Err(Error::format(
+            path,
+            format!("merge '{line}' is not two symbols separated by a space"),
+        )),
+    }
+}
+
+fn read_vocab_and_merges(dir: &Path) -> Result<VocabAndMerges> {
+    let vocab_path = dir.join("vocab.json");
+    let vocab = parse_vocab(&vocab_path, &crate::config::read_json(&vocab_path)?)?;
+    let merges_path: PathBuf = dir.join("merges.txt");
+    let text = std::fs::read_to_string(&merges_path).map_err(|e| Error::io(&merges_path, e))?;
+    let merges = text
+        .lines()
+        .filter(|l| !l.is_empty() && !l.starts_with("#version"))
+        .map(|l| parse_merge(&merges_path, l))
+        .collect::<Result<_>>()?;
+    Ok((vocab, merges))
+}
+
+fn read_tokenizer_json(path: &Path) -> Result<VocabAndMerges> {
+    let v: Value = crate::config::read_json(path)?;
+    let mut vocab = parse_vocab(path, &v["model"]["vocab"])?;
+    for t in v["added_tokens"].as_array().into_iter().flatten() {
+        if let (Some(c), Some(id)) = (t["content"].as_str(), t["id"].as_i64()) {
+            vocab.insert(c.to_string(), id);
+        }
+    }
+    let merges = v["model"]["merges"]
+        .as_array()
+        .ok_or_else(|| Error::format(path, "has no model.merges list: not a BPE tokenizer"))?
+        .iter()
+        .map(|m| match m {
+            Value::String(s) => parse_merge(path, s),
+            Value::Array(pair) if pair.len() == 2 => match (pair[0].as_str(), pair[1].as_str()) {
+                (Some(a), Some(b)) => Ok((a.to_string(), b.to_string())),
+                _ => Err(Error::format(path, "a merge pair is not two strings")),
+            },
+            _ => Err(Error::format(path, format!("merge {m} is not understood"))),
+        })
+        .collect::<Result<_>>()?;
+    Ok((vocab, merges))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn byte_symbols_follow_the_gpt2_table() {
+        let s = byte_symbols();
+        assert_eq!(s.len(), 256);
+        assert_eq!(s[b'a' as usize], 'a');
+        assert_eq!(s[b'!' as usize], '!');
+        // Space (0x20) is the 33rd non-printable byte: 0x00..0x20 take 256..288.
+        assert_eq!(s[b' ' as usize] as u32, 256 + 32);
+        assert_eq!(s[0] as u32, 256);
+        assert_eq!(s[0xad] as u32, 256 + 33 + 34);
+    }
+
+    fn toy(dir: &Path) {
+        // Byte symbols a, b, c with and without </w>, the specials, and merges a+b then ab+c</w>.
+        let vocab = serde_json::json!({
+            "!": 0, "a": 1, "b": 2, "c": 3, "a</w>": 4, "b</w>": 5, "c</w>": 6, "ab": 7, "abc</w>": 8,
+            "<|startoftext|>": 9, "<|endoftext|>": 10
+        });
+        std::fs::write(dir.join("vocab.json"), vocab.to_string()).unwrap();
+        std::fs::write(dir.join("merges.txt"), "#version: 0.2\na b\nab c</w>\n").unwrap();
+        std::fs::write(
+            dir.join("tokenizer_config.json"),
+            r#"{"pad_token": "!", "model_max_length": 6}"#,
+        )
+        .unwrap();
+    }
+
+    #[test]
+    fn merges_apply_by_rank_and_padding_and_truncation_keep_the_specials() {
+        let d = tempfile::tempdir().unwrap();
+        toy(d.path());
+        let t = ClipTokenizer::from_dir(d.path()).unwrap();
+        assert_eq!((t.bos, t.eos, t.pad, t.max_length), (9, 10, 0, 6));
+        // "ABC" -> "abc" -> a b c</w> -> ab c</w> -> abc</w>; "ba" has no merge: b a</w>.
+        assert_eq!(t.encode_padded("  ABC\tba "), [9, 8, 2, 4, 10, 0]);
+        // The padding token "!" is cut out of the text before the pre-tokenizer (which would
+        // keep "a!" apart anyway) and before lower-casing: "<|endoftext|>" stays special.
+        assert_eq!(t.encode("a!<|endoftext|>"), [9, 4, 0, 10, 10]);
+        // Unknown symbols ('d') map to the end-of-text id, as CLIP's unk token is.
+        assert_eq!(t.encode("d"), [9, 10, 10]);
+        // Five words of one token each: truncated to 4 + BOS + EOS = 6.
+        assert_eq!(t.encode_padded("a b c a b"), [9, 4, 5, 6, 4, 10]);
+    }
+
+    #[test]
+    fn a_folder_without_the_special_tokens_is_not_clip() {
+        let d = tempfile::tempdir().unwrap();
+        toy(d.path());
+        std::fs::write(d.path().join("vocab.json"), r#"{"a": 0}"#).unwrap();
+        let msg = ClipTokenizer::from_dir(d.path()).unwrap_err().to_string();
+        assert!(
+            msg.contains("vocab.json") && msg.contains("<|startoftext|>"),
+            "{msg}"
+        );
+    }
+}
