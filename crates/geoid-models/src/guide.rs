@@ -11,7 +11,11 @@ use tch::Device;
 use crate::error::{Error, Result};
 use crate::guidance::{guided_sample, GuidanceConfig, StepLog, ViewTargets};
 use crate::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions, ProcessingGrid};
-use crate::predict::{image_tensor, marigold_maps, InputImage, NoiseSource};
+use crate::pipelines::rgbx::{RgbX, RgbXGuided, RgbXOptions};
+use crate::predict::{
+    image_tensor, marigold_maps, rgbx_noise, to_map, AovMaps, InputImage, NoiseSource,
+    PredictOutput,
+};
 
 /// The targets of view `view` (consensus order) for each modality in [`Modality::ALL`] order,
 /// moved from the view's prediction grid to the processing grid `grid` of its image (absent
@@ -58,6 +62,16 @@ pub fn to_processing(pred_grid: &ViewGrid, grid: &ProcessingGrid) -> Affine2 {
     pred_grid.affine_to(&processing)
 }
 
+/// One sampling pass of a guided view.
+#[derive(Debug)]
+pub struct GuidedPass {
+    /// What the pass predicts: `joint` for Marigold's one pass over all targets, the AOV name
+    /// for RGB<->X.
+    pub label: String,
+    /// The pass, step by step.
+    pub log: Vec<StepLog>,
+}
+
 /// One guided view's result.
 #[derive(Debug)]
 pub struct GuidedView {
@@ -65,8 +79,45 @@ pub struct GuidedView {
     pub name: String,
     /// Targets used per modality (albedo, roughness, metallic).
     pub targets: [usize; 3],
-    /// The pass, step by step.
-    pub log: Vec<StepLog>,
+    /// Its passes.
+    pub passes: Vec<GuidedPass>,
+}
+
+/// The image of consensus view `vi` from `images` (same name), as [1, 3, H, W], checked to
+/// have the size the consensus was made for.
+fn consensus_image<'a>(
+    consensus: &Consensus,
+    vi: usize,
+    images: &'a [InputImage],
+) -> Result<(&'a InputImage, tch::Tensor)> {
+    let view = &consensus.views[vi];
+    let Some(img) = images.iter().find(|i| i.name == view.name) else {
+        return Err(Error::Input(format!(
+            "the consensus has a view '{}' but no image of that name was given; pass the folder of the photos the consensus was made from",
+            view.name
+        )));
+    };
+    let image = image_tensor(&img.path)?;
+    let s = image.size();
+    let (h, w) = (s[2], s[3]);
+    if (view.image_width as i64, view.image_height as i64) != (w, h) {
+        return Err(Error::Input(format!(
+            "{}: the image is {w} x {h}, the consensus view '{}' was made for {} x {}",
+            img.path.display(),
+            img.name,
+            view.image_width,
+            view.image_height
+        )));
+    }
+    Ok((img, image))
+}
+
+fn whole_image(name: &str, (h, w): (i64, i64)) -> ViewGrid {
+    ViewGrid::whole_image(name.to_string(), w as u32, h as u32, w as usize, h as usize)
+}
+
+fn target_counts(targets: &[ViewTargets]) -> [usize; 3] {
+    [0, 1, 2].map(|i| targets[i].len() as usize)
 }
 
 /// Runs the guided pass of Marigold on every view of the consensus, in its order, each with
@@ -87,26 +138,9 @@ pub fn guide_marigold(
     let mut views = Vec::new();
     let mut maps: [Vec<Map>; 3] = Default::default();
     let mut logs = Vec::new();
-    for (vi, view) in consensus.views.iter().enumerate() {
-        let Some(img) = images.iter().find(|i| i.name == view.name) else {
-            return Err(Error::Input(format!(
-                "the consensus has a view '{}' but no image of that name was given; pass the folder of the photos the consensus was made from",
-                view.name
-            )));
-        };
-        let image = image_tensor(&img.path)?;
+    for vi in 0..consensus.views.len() {
+        let (img, image) = consensus_image(consensus, vi, images)?;
         let s = image.size();
-        let (h, w) = (s[2], s[3]);
-        let cv = &consensus.views[vi];
-        if (cv.image_width as i64, cv.image_height as i64) != (w, h) {
-            return Err(Error::Input(format!(
-                "{}: the image is {w} x {h}, the consensus view '{}' was made for {} x {}",
-                img.path.display(),
-                img.name,
-                cv.image_width,
-                cv.image_height
-            )));
-        }
         let (image_latent, grid) = model.image_latents(&image, resolution, 1)?;
         let targets = vec![view_targets(consensus, vi, &grid, image_latent.device())?];
         let shape = [model.prediction_channels(), grid.latent.0, grid.latent.1];
@@ -121,23 +155,19 @@ pub fn guide_marigold(
         };
         let (latent, log) = guided_sample(&guided, &scheduler, &x_t, &targets, cfg)?;
         let decoded = tch::no_grad(|| model.decode(&latent));
-        let out = model.finish(decoded, grid, 1, 1, (h, w))?;
+        let out = model.finish(decoded, grid, 1, 1, (s[2], s[3]))?;
         let [a, r, m] = marigold_maps(&out.prediction)?;
         maps[0].push(a);
         maps[1].push(r);
         maps[2].push(m);
-        views.push(ViewGrid::whole_image(
-            img.name.clone(),
-            w as u32,
-            h as u32,
-            w as usize,
-            h as usize,
-        ));
-        let counts = [0, 1, 2].map(|i| targets[0][i].len() as usize);
+        views.push(whole_image(&img.name, (s[2], s[3])));
         let done = GuidedView {
             name: img.name.clone(),
-            targets: counts,
-            log,
+            targets: target_counts(&targets[0]),
+            passes: vec![GuidedPass {
+                label: "joint".into(),
+                log,
+            }],
         };
         progress(&done);
         logs.push(done);
@@ -151,6 +181,68 @@ pub fn guide_marigold(
         },
         logs,
     ))
+}
+
+/// Runs RGB<->X over every view of the consensus, in its order: one pass per AOV in `opts`,
+/// guided by that modality's targets (albedo, roughness, metallicity; normal and irradiance
+/// have no consensus and run unguided, from the same noise as `geoid predict` draws).
+pub fn guide_rgbx(
+    model: &RgbX,
+    images: &[InputImage],
+    consensus: &Consensus,
+    opts: &RgbXOptions,
+    cfg: &GuidanceConfig,
+    noise: &mut NoiseSource,
+    mut progress: impl FnMut(&GuidedView),
+) -> Result<(PredictOutput, Vec<GuidedView>)> {
+    let scheduler = model.scheduler(opts.steps)?;
+    let mut views = Vec::new();
+    let mut maps = AovMaps::default();
+    let mut logs = Vec::new();
+    for vi in 0..consensus.views.len() {
+        let (img, image) = consensus_image(consensus, vi, images)?;
+        let s = image.size();
+        let (image_latent, grid) = model.image_latents(&image, opts.resolution)?;
+        let all = view_targets(consensus, vi, &grid, image_latent.device())?;
+        let shape = [model.latent_channels(), grid.latent.0, grid.latent.1];
+        let start = rgbx_noise(noise, &img.name, &shape)?.to_device(image_latent.device());
+        let mut passes = Vec::new();
+        for &aov in &opts.aovs {
+            let x_t = start
+                .get(aov.index() as i64)
+                .unsqueeze(0)
+                .to_kind(model.kind());
+            let modality = Modality::ALL.iter().position(|m| m.name() == aov.name());
+            let latent = match modality {
+                Some(mi) => {
+                    let guided = RgbXGuided {
+                        model,
+                        image_latent: image_latent.shallow_clone(),
+                        aov,
+                    };
+                    let targets = vec![vec![all[mi].shallow_clone()]];
+                    let (latent, log) = guided_sample(&guided, &scheduler, &x_t, &targets, cfg)?;
+                    passes.push(GuidedPass {
+                        label: aov.name().into(),
+                        log,
+                    });
+                    latent
+                }
+                None => model.sample(&image_latent, &x_t, aov, &scheduler)?,
+            };
+            let out = model.finish(&tch::no_grad(|| model.decode(&latent, aov)), (s[2], s[3]))?;
+            maps.push(aov, to_map(&out.get(0))?);
+        }
+        views.push(whole_image(&img.name, (s[2], s[3])));
+        let done = GuidedView {
+            name: img.name.clone(),
+            targets: target_counts(&all),
+            passes,
+        };
+        progress(&done);
+        logs.push(done);
+    }
+    Ok((maps.into_output(views, &opts.aovs), logs))
 }
 
 #[cfg(test)]

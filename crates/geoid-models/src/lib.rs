@@ -17,6 +17,7 @@ pub mod models;
 pub mod nn;
 pub mod pipelines;
 pub mod predict;
+pub mod predictor;
 pub mod schedulers;
 pub mod weights;
 

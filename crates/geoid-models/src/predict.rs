@@ -14,6 +14,7 @@ use tch::Tensor;
 use crate::error::{Error, Result};
 use crate::pipelines::marigold::{Marigold, MarigoldOptions};
 use crate::pipelines::noise::{self, NoiseFile};
+use crate::pipelines::rgbx::{Aov, RgbX, RgbXOptions};
 
 /// Marigold stores its material channels as value^(1/2.2); this undoes it.
 pub const MATERIAL_GAMMA: f32 = 2.2;
@@ -116,34 +117,83 @@ impl NoiseSource {
     }
 }
 
+/// A [C, H, W] tensor as a map (channels interleaved).
+pub fn to_map(t: &Tensor) -> Result<Map> {
+    let s = t.size();
+    let data = Vec::<f32>::try_from(t.permute([1, 2, 0]).contiguous().flatten(0, -1))?;
+    Ok(Map {
+        width: s[2] as usize,
+        height: s[1] as usize,
+        channels: s[0] as usize,
+        data,
+    })
+}
+
 /// Linear albedo, roughness and metallicity maps of one view from Marigold's [2, 3, H, W]
 /// output (albedo sRGB; material R = roughness, G = metallicity, as value^(1/2.2)).
 pub fn marigold_maps(prediction: &Tensor) -> Result<[Map; 3]> {
-    let s = prediction.size();
-    let (h, w) = (s[2] as usize, s[3] as usize);
-    let hwc = |t: Tensor| -> Result<Vec<f32>> {
-        Ok(Vec::<f32>::try_from(
-            t.permute([1, 2, 0]).contiguous().flatten(0, -1),
-        )?)
-    };
-    let albedo: Vec<f32> = hwc(prediction.get(0))?
-        .into_iter()
-        .map(srgb_to_linear)
-        .collect();
-    let material = hwc(prediction.get(1))?;
-    let channel = |c: usize| -> Vec<f32> {
-        material
+    let mut albedo = to_map(&prediction.get(0))?;
+    for v in &mut albedo.data {
+        *v = srgb_to_linear(*v);
+    }
+    let material = to_map(&prediction.get(1))?;
+    let channel = |c: usize| Map {
+        channels: 1,
+        data: material
+            .data
             .chunks_exact(3)
             .map(|p| p[c].powf(MATERIAL_GAMMA))
-            .collect()
+            .collect(),
+        ..material
     };
-    let map = |channels, data| Map {
-        width: w,
-        height: h,
-        channels,
-        data,
-    };
-    Ok([map(3, albedo), map(1, channel(0)), map(1, channel(1))])
+    Ok([albedo, channel(0), channel(1)])
+}
+
+/// What a predictor gives for a folder of photos.
+#[derive(Debug)]
+pub struct PredictOutput {
+    /// The maps the consensus reads (those the predictor was asked for).
+    pub predictions: Predictions,
+    /// Further maps per view (RGB<->X's normal and irradiance), by name, in view order.
+    pub extra: Vec<(String, Vec<Map>)>,
+}
+
+/// Calls `each` on runs of consecutive same-size images, at most `per_batch` long, with their
+/// index range and tensors [1, 3, H, W].
+fn same_size_batches(
+    images: &[InputImage],
+    per_batch: usize,
+    mut each: impl FnMut(std::ops::Range<usize>, Vec<Tensor>) -> Result<()>,
+) -> Result<()> {
+    let mut i = 0;
+    let mut pending: Option<Tensor> = None;
+    while i < images.len() {
+        let first = match pending.take() {
+            Some(t) => t,
+            None => image_tensor(&images[i].path)?,
+        };
+        let size = first.size();
+        let mut batch = vec![first];
+        let mut j = i + 1;
+        while j < images.len() && batch.len() < per_batch.max(1) {
+            let next = image_tensor(&images[j].path)?;
+            if next.size() != size {
+                pending = Some(next);
+                break;
+            }
+            batch.push(next);
+            j += 1;
+        }
+        each(i..j, batch)?;
+        i = j;
+    }
+    Ok(())
+}
+
+fn whole_image_grid(name: &str, image: &Tensor) -> ViewGrid {
+    let s = image.size();
+    let (h, w) = (s[2], s[3]);
+    ViewGrid::whole_image(name.to_string(), w as u32, h as u32, w as usize, h as usize)
 }
 
 /// Runs Marigold on every image (several same-size views per batch up to
@@ -159,51 +209,117 @@ pub fn predict_marigold(
     let per_batch = (opts.batch_size.max(1) / members).max(1);
     let mut views = Vec::with_capacity(images.len());
     let mut maps: [Vec<Map>; 3] = Default::default();
-    let mut i = 0;
-    while i < images.len() {
-        let first = image_tensor(&images[i].path)?;
-        let size = first.size();
-        let mut batch = vec![first];
-        let mut j = i + 1;
-        while j < images.len() && batch.len() < per_batch {
-            let next = image_tensor(&images[j].path)?;
-            if next.size() != size {
-                break;
-            }
-            batch.push(next);
-            j += 1;
-        }
+    same_size_batches(images, per_batch, |range, batch| {
+        let size = batch[0].size();
         let (h, w) = (size[2], size[3]);
         let grid = model.grid(h, w, model.resolution(opts))?;
         let shape = [model.prediction_channels(), grid.latent.0, grid.latent.1];
-        let noise = (i..j)
+        let noise = range
+            .clone()
             .map(|k| noise.draw(&images[k].name, members, &shape))
             .collect::<Result<Vec<_>>>()?;
         let out = model.predict(&Tensor::cat(&batch, 0), &Tensor::cat(&noise, 0), opts)?;
         let t = model.targets.len() as i64;
-        for (b, k) in (i..j).enumerate() {
+        for (b, k) in range.enumerate() {
             let [albedo, roughness, metallic] =
                 marigold_maps(&out.prediction.narrow(0, b as i64 * t, t))?;
             maps[0].push(albedo);
             maps[1].push(roughness);
             maps[2].push(metallic);
-            views.push(ViewGrid::whole_image(
-                images[k].name.clone(),
-                w as u32,
-                h as u32,
-                w as usize,
-                h as usize,
-            ));
+            views.push(whole_image_grid(&images[k].name, &batch[b]));
             progress(&images[k].name);
         }
-        i = j;
-    }
+        Ok(())
+    })?;
     let [a, r, m] = maps;
     Ok(Predictions {
         views,
         grids_assumed: false,
         maps: [Some(a), Some(r), Some(m)],
     })
+}
+
+/// Maps per AOV, one per view, collected into the predictions (albedo, roughness,
+/// metallicity) and the extra maps (normal, irradiance).
+#[derive(Default)]
+pub(crate) struct AovMaps {
+    maps: [Vec<Map>; 5],
+}
+
+impl AovMaps {
+    pub(crate) fn push(&mut self, aov: Aov, map: Map) {
+        self.maps[aov.index()].push(map);
+    }
+
+    pub(crate) fn into_output(self, views: Vec<ViewGrid>, aovs: &[Aov]) -> PredictOutput {
+        let mut maps = self.maps.map(Some);
+        let mut take = |a: Aov| {
+            if aovs.contains(&a) {
+                maps[a.index()].take()
+            } else {
+                None
+            }
+        };
+        let predictions = Predictions {
+            views,
+            grids_assumed: false,
+            maps: [take(Aov::Albedo), take(Aov::Roughness), take(Aov::Metallic)],
+        };
+        let extra = [Aov::Normal, Aov::Irradiance]
+            .into_iter()
+            .filter_map(|a| take(a).map(|m| (a.name().to_string(), m)))
+            .collect();
+        PredictOutput { predictions, extra }
+    }
+}
+
+/// The initial noise of each AOV pass of view `name`: [5, 4, h, w] drawn per view (one per
+/// AOV in [`Aov::ALL`] order, so a subset of AOVs sees the same noise as the full set).
+pub(crate) fn rgbx_noise(noise: &mut NoiseSource, name: &str, shape: &[i64]) -> Result<Tensor> {
+    noise.draw(name, Aov::ALL.len(), shape)
+}
+
+/// Runs RGB<->X on every image, one pass per AOV asked for (several same-size views per batch
+/// up to `opts.batch_size`), calling `progress` after each view.
+pub fn predict_rgbx(
+    model: &RgbX,
+    images: &[InputImage],
+    opts: &RgbXOptions,
+    noise: &mut NoiseSource,
+    mut progress: impl FnMut(&str),
+) -> Result<PredictOutput> {
+    let scheduler = model.scheduler(opts.steps)?;
+    let mut views = Vec::with_capacity(images.len());
+    let mut maps = AovMaps::default();
+    same_size_batches(images, opts.batch_size, |range, batch| {
+        let s = batch[0].size();
+        let (latent, grid) = model.image_latents(&Tensor::cat(&batch, 0), opts.resolution)?;
+        let shape = [model.latent_channels(), grid.latent.0, grid.latent.1];
+        let noise = range
+            .clone()
+            .map(|k| rgbx_noise(noise, &images[k].name, &shape))
+            .collect::<Result<Vec<_>>>()?;
+        for &aov in &opts.aovs {
+            let start = Tensor::stack(
+                &noise
+                    .iter()
+                    .map(|n| n.get(aov.index() as i64))
+                    .collect::<Vec<_>>(),
+                0,
+            );
+            let x = model.sample(&latent, &start, aov, &scheduler)?;
+            let out = model.finish(&tch::no_grad(|| model.decode(&x, aov)), (s[2], s[3]))?;
+            for b in 0..range.len() {
+                maps.push(aov, to_map(&out.get(b as i64))?);
+            }
+        }
+        for (b, k) in range.enumerate() {
+            views.push(whole_image_grid(&images[k].name, &batch[b]));
+            progress(&images[k].name);
+        }
+        Ok(())
+    })?;
+    Ok(maps.into_output(views, &opts.aovs))
 }
 
 #[cfg(test)]

@@ -11,6 +11,7 @@ use anyhow::{bail, Result};
 use geoid_models::device::{check_precision, parse_device, Precision};
 use geoid_models::models::unet::{UNet2DConditionModel, UNetConfig};
 use geoid_models::models::vae::{AutoencoderKL, VaeConfig};
+use geoid_models::predictor::PredictorKind;
 use geoid_models::tch::{self, nn::VarStore, Device, Tensor};
 use serde::Serialize;
 
@@ -147,9 +148,13 @@ pub struct GuidanceBench {
     /// Image size (square, pixels): the latent is size / 8 (paper benchmark: 32x32 on CPU).
     #[arg(long, default_value_t = 256)]
     pub size: i64,
-    /// DDIM steps (paper: 10 for Marigold).
-    #[arg(long, default_value_t = 10)]
-    pub steps: usize,
+    /// The predictor's architecture: Marigold (one joint pass) or RGB<->X (one pass, of
+    /// albedo, timed: its time is per view and modality).
+    #[arg(long, value_enum, default_value = "marigold-iid-appearance")]
+    pub model: super::predict::Model,
+    /// DDIM steps (default: the paper's, 10 for Marigold, 50 for RGB<->X).
+    #[arg(long)]
+    pub steps: Option<usize>,
     /// Targets per modality (a 512 px view of a real scene gets a few thousand).
     #[arg(long, default_value_t = 2000)]
     pub targets: i64,
@@ -172,6 +177,8 @@ pub struct GuidanceBench {
 
 #[derive(Serialize)]
 struct GuidanceRow {
+    model: &'static str,
+    lr: f64,
     size: i64,
     latent: i64,
     steps: usize,
@@ -186,11 +193,18 @@ struct GuidanceRow {
     peak_rss_mb: Option<f64>,
 }
 
-/// `geoid bench guidance`: seconds per view of the unguided and the guided pass of Marigold's
-/// full-size architecture with random weights.
+/// The model a guidance benchmark times.
+enum Timed {
+    Marigold(geoid_models::pipelines::marigold::Marigold),
+    RgbX(geoid_models::pipelines::rgbx::RgbX),
+}
+
+/// `geoid bench guidance`: seconds per view of the unguided and the guided pass of the full-size
+/// architecture (Marigold, or one AOV pass of RGB<->X) with random weights.
 pub fn guidance(a: GuidanceBench) -> Result<()> {
     use geoid_models::guidance::{guided_sample, GuidanceConfig, ViewTargets};
     use geoid_models::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions};
+    use geoid_models::pipelines::rgbx::{Aov, RgbX, RgbXGuided};
 
     if a.runs == 0 || a.size % 8 != 0 || a.size <= 0 {
         bail!("--runs must be at least 1 and --size a positive multiple of 8");
@@ -199,69 +213,96 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
     let precision = Precision::parse(&a.precision)?;
     check_precision(device, precision)?;
     tch::manual_seed(0);
-    let model = Marigold::random(device, precision)?;
-    let opts = MarigoldOptions {
-        steps: Some(a.steps),
-        processing_resolution: Some(a.size),
-        ensemble: 1,
-        batch_size: 1,
+    let kind = a.model.kind();
+    let steps = a.steps.unwrap_or(kind.paper_steps());
+    let model = match kind {
+        PredictorKind::Marigold => Timed::Marigold(Marigold::random(device, precision)?),
+        PredictorKind::RgbX => Timed::RgbX(RgbX::random(device, precision)?),
     };
-    let scheduler = model.scheduler(a.steps)?;
+    let (scheduler, channels, targets_channels): (_, i64, &[i64]) = match &model {
+        Timed::Marigold(m) => (m.scheduler(steps)?, 8, &[3, 1, 1]),
+        Timed::RgbX(m) => (m.scheduler(steps)?, 4, &[3]),
+    };
     let cfg = GuidanceConfig {
         grad_through_unet: a.grad_through_unet,
-        ..GuidanceConfig::paper(50.0)
+        ..GuidanceConfig::paper(kind.paper_lr())
     };
     let cpu = (tch::Kind::Float, Device::Cpu);
     let (mut unguided, mut guided) = (Vec::new(), Vec::new());
     for run in 0..a.runs {
         let image = Tensor::rand([1, 3, a.size, a.size], cpu);
         let l = a.size / 8;
-        let noise = Tensor::randn([1, 8, l, l], cpu);
-        let t = Instant::now();
-        drop(model.predict(&image, &noise, &opts)?);
-        sync(device);
-        unguided.push(t.elapsed().as_secs_f64());
-
-        let t = Instant::now();
-        let (image_latent, grid) = model.image_latents(&image, a.size, 1)?;
-        let targets = vec![[3i64, 1, 1]
+        let noise = Tensor::randn([1, channels, l, l], cpu);
+        let targets = vec![targets_channels
             .iter()
             .map(|&c| ViewTargets {
-                pixel: Tensor::rand([a.targets, 2], cpu) * (a.size - 1) as f64,
-                value: Tensor::rand([a.targets, c], cpu),
-                weight: Tensor::rand([a.targets], cpu) + 0.5,
-            })
-            .map(|t| ViewTargets {
-                pixel: t.pixel.to_device(device),
-                value: t.value.to_device(device),
-                weight: t.weight.to_device(device),
+                pixel: (Tensor::rand([a.targets, 2], cpu) * (a.size - 1) as f64).to_device(device),
+                value: Tensor::rand([a.targets, c], cpu).to_device(device),
+                weight: (Tensor::rand([a.targets], cpu) + 0.5).to_device(device),
             })
             .collect::<Vec<_>>()];
-        let guided_model = MarigoldGuided {
-            model: &model,
-            image_latent,
+        let x_t = noise.to_device(device);
+        let (u, g) = match &model {
+            Timed::Marigold(m) => {
+                let opts = MarigoldOptions {
+                    steps: Some(steps),
+                    processing_resolution: Some(a.size),
+                    ensemble: 1,
+                    batch_size: 1,
+                };
+                let t = Instant::now();
+                drop(m.predict(&image, &noise, &opts)?);
+                sync(device);
+                let u = t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                let (image_latent, grid) = m.image_latents(&image, a.size, 1)?;
+                let gm = MarigoldGuided {
+                    model: m,
+                    image_latent,
+                };
+                let (latent, _) = guided_sample(&gm, &scheduler, &x_t, &targets, &cfg)?;
+                let decoded = tch::no_grad(|| m.decode(&latent));
+                drop(m.finish(decoded, grid, 1, 1, (a.size, a.size))?);
+                sync(device);
+                (u, t.elapsed().as_secs_f64())
+            }
+            Timed::RgbX(m) => {
+                let t = Instant::now();
+                let (image_latent, _) = m.image_latents(&image, a.size)?;
+                let x = m.sample(&image_latent, &x_t, Aov::Albedo, &scheduler)?;
+                drop(m.finish(
+                    &tch::no_grad(|| m.decode(&x, Aov::Albedo)),
+                    (a.size, a.size),
+                )?);
+                sync(device);
+                let u = t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                let (image_latent, _) = m.image_latents(&image, a.size)?;
+                let gm = RgbXGuided {
+                    model: m,
+                    image_latent,
+                    aov: Aov::Albedo,
+                };
+                let (latent, _) = guided_sample(&gm, &scheduler, &x_t, &targets, &cfg)?;
+                drop(m.finish(
+                    &tch::no_grad(|| m.decode(&latent, Aov::Albedo)),
+                    (a.size, a.size),
+                )?);
+                sync(device);
+                (u, t.elapsed().as_secs_f64())
+            }
         };
-        let (latent, _) = guided_sample(
-            &guided_model,
-            &scheduler,
-            &noise.to_device(device),
-            &targets,
-            &cfg,
-        )?;
-        let decoded = tch::no_grad(|| model.decode(&latent));
-        drop(model.finish(decoded, grid, 1, 1, (a.size, a.size))?);
-        sync(device);
-        guided.push(t.elapsed().as_secs_f64());
-        println!(
-            "view {run}: unguided {:.2} s, guided {:.2} s",
-            unguided[run], guided[run]
-        );
+        unguided.push(u);
+        guided.push(g);
+        println!("view {run}: unguided {u:.2} s, guided {g:.2} s");
     }
     let (mu, mg) = (median(unguided.clone()), median(guided.clone()));
     let row = GuidanceRow {
+        model: kind.name(),
+        lr: cfg.lr,
         size: a.size,
         latent: a.size / 8,
-        steps: a.steps,
+        steps,
         targets_per_modality: a.targets,
         precision: a.precision.clone(),
         grad_through_unet: a.grad_through_unet,
@@ -273,9 +314,10 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
         peak_rss_mb: crate::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
     };
     println!(
-        "{} px (latent {l}x{l}), {} steps: unguided {mu:.2} s, guided {mg:.2} s per view, ratio {:.2}, peak RSS {} MB",
+        "{}, {} px (latent {l}x{l}), {steps} steps: unguided {mu:.2} s, guided {mg:.2} s per view{}, ratio {:.2}, peak RSS {} MB",
+        kind.name(),
         a.size,
-        a.steps,
+        if kind == PredictorKind::RgbX { " and modality" } else { "" },
         mg / mu,
         row.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}")),
         l = a.size / 8

@@ -1,26 +1,19 @@
 //! `geoid guide`: phase 3 alone - the guided pass of the predictor over the views of a
 //! consensus file.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Result};
 use geoid_core::consensus::file as consensus_file;
 use geoid_models::guidance::{GuidanceConfig, OptimizerKind, GUIDE_FROM};
-use geoid_models::guide::guide_marigold;
-use geoid_models::pipelines::marigold::MarigoldOptions;
+use geoid_models::predictor::PredictorKind;
 use serde::Serialize;
 
 use super::predict::{write_predictions, ModelArgs};
 use crate::inputs::{check_output, write_json};
 use crate::progress::bar;
-
-/// The paper's settings for Marigold (appendix A): 512 px, 10 DDIM steps, Adam at lr 50.
-pub const PAPER_RESOLUTION: i64 = 512;
-/// DDIM steps of the paper's Marigold runs.
-pub const PAPER_STEPS: usize = 10;
-/// Learning rate of the paper's Marigold runs.
-pub const PAPER_LR_MARIGOLD: f64 = 50.0;
 
 /// The latent update.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -37,9 +30,9 @@ pub struct GuideArgs {
     /// The latent update.
     #[arg(long, value_enum, default_value = "adam")]
     pub optimizer: Optimizer,
-    /// Learning rate (paper: 50 for Marigold).
-    #[arg(long, default_value_t = PAPER_LR_MARIGOLD)]
-    pub lr: f64,
+    /// Learning rate (default: the paper's, 50 for Marigold and 10 for RGB<->X).
+    #[arg(long)]
+    pub lr: Option<f64>,
     /// Share of the steps left unguided at the start (paper: guidance on the last 80 %).
     #[arg(long, default_value_t = GUIDE_FROM)]
     pub guide_from: f64,
@@ -49,20 +42,21 @@ pub struct GuideArgs {
 }
 
 impl GuideArgs {
-    /// The sampler's config.
-    pub fn config(&self) -> Result<GuidanceConfig> {
+    /// The sampler's config for the predictor `kind`.
+    pub fn config(&self, kind: PredictorKind) -> Result<GuidanceConfig> {
         if !(0.0..=1.0).contains(&self.guide_from) {
             bail!("--guide-from {} must lie in [0, 1]", self.guide_from);
         }
-        if !(self.lr.is_finite() && self.lr > 0.0) {
-            bail!("--lr {} must be a positive number", self.lr);
+        let lr = self.lr.unwrap_or(kind.paper_lr());
+        if !(lr.is_finite() && lr > 0.0) {
+            bail!("--lr {lr} must be a positive number");
         }
         Ok(GuidanceConfig {
             optimizer: match self.optimizer {
                 Optimizer::Adam => OptimizerKind::Adam,
                 Optimizer::Sgd => OptimizerKind::Sgd,
             },
-            lr: self.lr,
+            lr,
             guide_from: self.guide_from,
             grad_through_unet: self.grad_through_unet,
         })
@@ -94,11 +88,13 @@ struct ViewReport {
     targets_albedo: usize,
     targets_roughness: usize,
     targets_metallic: usize,
-    losses: Vec<f64>,
+    /// Per pass (`joint` for Marigold, the modality for RGB<->X), the loss at each guided step.
+    losses: BTreeMap<String, Vec<f64>>,
 }
 
 #[derive(Serialize)]
 struct Summary {
+    model: &'static str,
     weights: String,
     consensus: String,
     steps: usize,
@@ -117,39 +113,29 @@ struct Summary {
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
     check_output(&a.out, &[&a.images, &a.consensus])?;
-    let cfg = a.guide.config()?;
+    let cfg = a.guide.config(a.model.kind())?;
     let png = a.model.png()?;
+    let opts = a.model.options(true, 1, 1)?;
     let consensus = consensus_file::read(&a.consensus)?;
     let mut l = a.model.load(&a.images)?;
-    let opts = MarigoldOptions {
-        steps: Some(a.model.steps.unwrap_or(PAPER_STEPS)),
-        processing_resolution: Some(a.model.resolution.unwrap_or(PAPER_RESOLUTION)),
-        ensemble: 1,
-        batch_size: 1,
-    };
     let t0 = Instant::now();
     let pb = bar(l.images.len() as u64, "guided pass");
-    let (preds, views) = guide_marigold(
-        &l.model,
-        &l.images,
-        &consensus,
-        &opts,
-        &cfg,
-        &mut l.noise,
-        |v| {
+    let (out, views) = l
+        .model
+        .guide(&l.images, &consensus, &opts, &cfg, &mut l.noise, |v| {
             pb.set_message(format!("guided pass ({})", v.name));
             pb.inc(1);
-        },
-    )?;
+        })?;
     pb.finish_and_clear();
     let seconds_guide = t0.elapsed().as_secs_f64();
-    write_predictions(&a.out, &preds, png)?;
+    write_predictions(&a.out, &out, png)?;
     let n = views.len().max(1);
     let summary = Summary {
+        model: l.model.kind().name(),
         weights: l.root.display().to_string(),
         consensus: a.consensus.display().to_string(),
-        steps: opts.steps.unwrap_or(PAPER_STEPS),
-        processing_resolution: opts.processing_resolution.unwrap_or(PAPER_RESOLUTION),
+        steps: l.model.steps(&opts),
+        processing_resolution: l.model.resolution(&opts),
         optimizer: format!("{:?}", cfg.optimizer),
         lr: cfg.lr,
         guide_from: cfg.guide_from,
@@ -165,7 +151,11 @@ pub fn run(a: Args) -> Result<()> {
                 targets_albedo: v.targets[0],
                 targets_roughness: v.targets[1],
                 targets_metallic: v.targets[2],
-                losses: v.log.iter().filter_map(|s| s.loss).collect(),
+                losses: v
+                    .passes
+                    .into_iter()
+                    .map(|p| (p.label, p.log.iter().filter_map(|s| s.loss).collect()))
+                    .collect(),
             })
             .collect(),
     };

@@ -5,14 +5,15 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use geoid_core::io::image::PngBits;
+use geoid_core::io::image::{write_exr, write_png, PngBits};
+use geoid_core::predictions;
 use geoid_core::predictions::folder::FolderWriteOptions;
-use geoid_core::predictions::{self, Predictions};
 use geoid_models::device::{check_precision, parse_device, Precision};
 use geoid_models::hub;
-use geoid_models::pipelines::marigold::{self, Marigold, MarigoldOptions, MARIGOLD_IID_APPEARANCE};
 use geoid_models::pipelines::noise::NoiseFile;
-use geoid_models::predict::{list_images, predict_marigold, InputImage, NoiseSource};
+use geoid_models::pipelines::rgbx::Aov;
+use geoid_models::predict::{list_images, InputImage, NoiseSource, PredictOutput};
+use geoid_models::predictor::{Predictor, PredictorKind, PredictorOptions, PAPER_RESOLUTION};
 use serde::Serialize;
 
 use crate::inputs::{check_output, write_json};
@@ -21,8 +22,22 @@ use crate::progress::bar;
 /// The predictors.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum Model {
-    /// Marigold IID Appearance v1.1: albedo, roughness, metallicity.
+    /// Marigold IID Appearance v1.1 (prs-eth/marigold-iid-appearance-v1-1): albedo, roughness
+    /// and metallicity from one pass.
+    #[value(alias = "marigold")]
     MarigoldIidAppearance,
+    /// RGB<->X (zheng95z/rgb-to-x): one text-conditioned pass per modality (--modalities).
+    Rgbx,
+}
+
+impl Model {
+    /// The library's name for it.
+    pub fn kind(self) -> PredictorKind {
+        match self {
+            Model::MarigoldIidAppearance => PredictorKind::Marigold,
+            Model::Rgbx => PredictorKind::RgbX,
+        }
+    }
 }
 
 /// Options that choose and run the predictor (shared by predict, guide and run).
@@ -33,26 +48,33 @@ pub struct ModelArgs {
     pub model: Model,
     /// A local folder in the diffusers layout, or a Hugging Face id resolved through the
     /// Hugging Face cache (HF_HOME, HF_HUB_CACHE; downloaded unless HF_HUB_OFFLINE is set).
-    #[arg(long, value_name = "DIR|HUB_ID", default_value = MARIGOLD_IID_APPEARANCE)]
-    pub weights: String,
+    /// Default: the model's own id (prs-eth/marigold-iid-appearance-v1-1, zheng95z/rgb-to-x).
+    #[arg(long, value_name = "DIR|HUB_ID")]
+    pub weights: Option<String>,
     /// Prefer `*.<VARIANT>.safetensors` weights (e.g. fp16) where the folder has them.
     #[arg(long)]
     pub variant: Option<String>,
-    /// DDIM steps (default: predict takes the model's, 4 for Marigold IID; guide and run the
-    /// paper's 10).
+    /// DDIM steps (default: predict takes the model's, 4 for Marigold IID and 50 for RGB<->X;
+    /// guide and run the paper's, 10 and 50).
     #[arg(long)]
     pub steps: Option<usize>,
-    /// Longer side of the processing grid in pixels (default: predict takes the model's, 768;
-    /// guide and run the paper's 512); 0 processes at the input size. Outputs are resized back
-    /// to the input size.
+    /// Longer side of the processing grid in pixels (default: predict takes the model's, 768
+    /// for Marigold and 512 for RGB<->X; guide and run the paper's 512); 0 processes at the
+    /// input size. Outputs are resized back to the input size.
     #[arg(long)]
     pub resolution: Option<i64>,
+    /// RGB<->X only: the modalities to predict, one pass each, from albedo, roughness,
+    /// metallic (the three the consensus uses; the default), normal, irradiance.
+    #[arg(long, value_name = "LIST")]
+    pub modalities: Option<String>,
     /// Seed of the per-view initial noise (each view draws from (seed, its name)).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Initial noise from a safetensors file instead: one tensor per view named by its image
-    /// stem, [8, h/8, w/8] on the processing grid (or [E, 8, h/8, w/8] with --ensemble E), or a
-    /// single tensor `noise` [S, 8, h/8, w/8] in sorted image order.
+    /// stem on the processing grid's latent size - Marigold [8, h/8, w/8] (or [E, 8, h/8, w/8]
+    /// with --ensemble E), RGB<->X [5, 4, h/8, w/8] (one per modality in the order albedo,
+    /// normal, roughness, metallic, irradiance) - or a single tensor `noise` [S, ...] in sorted
+    /// image order.
     #[arg(long, value_name = "FILE")]
     pub noise: Option<PathBuf>,
     /// cpu, cuda, cuda:N or auto.
@@ -69,7 +91,7 @@ pub struct ModelArgs {
 /// The loaded predictor and what it runs on.
 pub struct Loaded {
     /// The model.
-    pub model: Marigold,
+    pub model: Predictor,
     /// Where its weights are.
     pub root: PathBuf,
     /// The images, sorted by name.
@@ -83,12 +105,48 @@ pub struct Loaded {
 }
 
 impl ModelArgs {
+    /// The predictor asked for.
+    pub fn kind(&self) -> PredictorKind {
+        self.model.kind()
+    }
+
+    /// The weights asked for, or the model's Hub id.
+    pub fn weights(&self) -> &str {
+        self.weights.as_deref().unwrap_or(self.kind().hub_id())
+    }
+
+    /// The run options; `paper` takes the paper's steps and resolution as defaults (guide and
+    /// run) instead of the model's own.
+    pub fn options(
+        &self,
+        paper: bool,
+        ensemble: usize,
+        batch_size: usize,
+    ) -> Result<PredictorOptions> {
+        let kind = self.kind();
+        let aovs = match (&self.modalities, kind) {
+            (None, _) => Vec::new(),
+            (Some(list), PredictorKind::RgbX) => Aov::parse_list(list)?,
+            (Some(_), PredictorKind::Marigold) => {
+                bail!("--modalities is RGB<->X's (--model rgbx); Marigold predicts albedo, roughness and metallic together")
+            }
+        };
+        Ok(PredictorOptions {
+            steps: self.steps.or(paper.then(|| kind.paper_steps())),
+            resolution: self.resolution.or(paper.then_some(PAPER_RESOLUTION)),
+            ensemble,
+            batch_size,
+            aovs,
+        })
+    }
+
     /// Checks the options, lists the images and loads the model.
     pub fn load(&self, images: &Path) -> Result<Loaded> {
         let device = parse_device(&self.device)?;
         let precision = Precision::parse(&self.precision)?;
         check_precision(device, precision)?;
         self.png()?;
+        self.options(false, 1, 1)?;
         let images = list_images(images)?;
         let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
         let noise = match &self.noise {
@@ -96,10 +154,11 @@ impl ModelArgs {
             None => NoiseSource::Seeded(self.seed),
         };
         let t0 = Instant::now();
-        let root = hub::resolve(&self.weights, &marigold::needed_files())
-            .with_context(|| format!("finding the {:?} weights", self.model))?;
+        let kind = self.kind();
+        let root = hub::resolve(self.weights(), &kind.needed_files())
+            .with_context(|| format!("finding the {} weights", kind.name()))?;
         tracing::info!("loading {} onto {device:?} ({precision:?})", root.display());
-        let model = Marigold::load(&root, device, precision, self.variant.as_deref())?;
+        let model = Predictor::load(kind, &root, device, precision, self.variant.as_deref())?;
         Ok(Loaded {
             model,
             root,
@@ -122,22 +181,44 @@ impl ModelArgs {
 }
 
 /// Writes predictions as the folder form (EXR + PNG per view, views.json) and, when every view
-/// has one size, also as `predictions.safetensors` inside it.
-pub fn write_predictions(out: &Path, preds: &Predictions, png: Option<PngBits>) -> Result<()> {
-    predictions::folder::write(out, preds, &FolderWriteOptions { exr: true, png })?;
-    let first = preds.size_of(0);
-    if (0..preds.views.len()).all(|i| preds.size_of(i) == first) {
-        predictions::file::write(&out.join("predictions.safetensors"), preds)?;
+/// has one size, also as `predictions.safetensors` inside it; extra maps (RGB<->X's normal and
+/// irradiance) go beside the others in each view's folder.
+pub fn write_predictions(out: &Path, output: &PredictOutput, png: Option<PngBits>) -> Result<()> {
+    let preds = &output.predictions;
+    if preds.modalities().is_empty() {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     } else {
-        tracing::warn!(
-            "the images differ in size, so there is no predictions.safetensors (it holds one grid); the folder form has every view"
-        );
+        predictions::folder::write(out, preds, &FolderWriteOptions { exr: true, png })?;
+        let first = preds.size_of(0);
+        if (0..preds.views.len()).all(|i| preds.size_of(i) == first) {
+            predictions::file::write(&out.join("predictions.safetensors"), preds)?;
+        } else {
+            tracing::warn!(
+                "the images differ in size, so there is no predictions.safetensors (it holds one grid); the folder form has every view"
+            );
+        }
+    }
+    for (name, maps) in &output.extra {
+        for (view, map) in preds.views.iter().zip(maps) {
+            let dir = out.join(&view.name);
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            write_exr(&dir.join(format!("{name}.exr")), map)?;
+            if let Some(bits) = png {
+                // Irradiance is linear light like albedo; the normal is an encoding, kept as is.
+                write_png(
+                    &dir.join(format!("{name}.png")),
+                    map,
+                    bits,
+                    name == "irradiance",
+                )?;
+            }
+        }
     }
     Ok(())
 }
 
 /// Writes `OUT/<view>/{albedo,roughness,metallic}.{exr,png}` (linear EXR; PNG with albedo
-/// sRGB-encoded), OUT/views.json, OUT/predictions.safetensors (the same maps in one file, when
+/// sRGB-encoded; RGB<->X's normal and irradiance beside them when asked for), OUT/views.json, OUT/predictions.safetensors (the same maps in one file, when
 /// all images have one size) and OUT/predict.json (settings and timings).
 #[derive(clap::Args)]
 pub struct Args {
@@ -162,6 +243,7 @@ pub struct Args {
 struct Summary<'a> {
     model: &'a str,
     weights: String,
+    modalities: Vec<&'a str>,
     views: usize,
     steps: usize,
     processing_resolution: i64,
@@ -182,14 +264,9 @@ pub fn run(a: Args) -> Result<()> {
     }
     check_output(&a.out, &[&a.images])?;
     let png = a.model.png()?;
+    let opts = a.model.options(false, a.ensemble, a.batch_size)?;
     let mut l = a.model.load(&a.images)?;
-    let opts = MarigoldOptions {
-        steps: a.model.steps,
-        processing_resolution: a.model.resolution,
-        ensemble: a.ensemble,
-        batch_size: a.batch_size,
-    };
-    let steps = opts.steps.unwrap_or(l.model.default_steps);
+    let steps = l.model.steps(&opts);
     let resolution = l.model.resolution(&opts);
     let n = l.images.len();
     tracing::info!(
@@ -198,16 +275,24 @@ pub fn run(a: Args) -> Result<()> {
     );
     let t1 = Instant::now();
     let pb = bar(n as u64, "predicting");
-    let preds = predict_marigold(&l.model, &l.images, &opts, &mut l.noise, |name| {
+    let out = l.model.predict(&l.images, &opts, &mut l.noise, |name| {
         pb.set_message(format!("predicting ({name})"));
         pb.inc(1);
     })?;
     pb.finish_and_clear();
     let seconds_predict = t1.elapsed().as_secs_f64();
-    write_predictions(&a.out, &preds, png)?;
+    write_predictions(&a.out, &out, png)?;
+    let mut modalities: Vec<&str> = out
+        .predictions
+        .modalities()
+        .iter()
+        .map(|m| m.name())
+        .collect();
+    modalities.extend(out.extra.iter().map(|(n, _)| n.as_str()));
     let summary = Summary {
-        model: "marigold-iid-appearance",
+        model: l.model.kind().name(),
         weights: l.root.display().to_string(),
+        modalities,
         views: n,
         steps,
         processing_resolution: resolution,

@@ -13,16 +13,15 @@ use geoid_core::evaluation::consistency::{consistency, VoxelSet};
 use geoid_core::geometry::{self, Geometry};
 use geoid_core::io::manifest::{Fingerprint, Manifest};
 use geoid_core::rng::SplitMix64;
-use geoid_models::guide::guide_marigold;
 use geoid_models::hub;
-use geoid_models::pipelines::marigold::{self, MarigoldOptions};
 use geoid_models::pipelines::vggt::{weights_file, VGGT_1B};
-use geoid_models::predict::{list_images, predict_marigold, InputImage};
+use geoid_models::predict::{list_images, InputImage};
+use geoid_models::predictor::PAPER_RESOLUTION;
 use serde::Serialize;
 
 use super::consensus::Settings;
 use super::geometry::VggtArgs;
-use super::guide::{GuideArgs, PAPER_RESOLUTION, PAPER_STEPS};
+use super::guide::GuideArgs;
 use super::predict::{write_predictions, Loaded, ModelArgs};
 use crate::inputs::{check_output, read_geometry, read_predictions, write_json};
 use crate::progress::{bar, spinner};
@@ -74,6 +73,7 @@ struct ModalityRow {
 #[derive(Serialize)]
 struct Summary {
     views: Vec<String>,
+    model: &'static str,
     weights: String,
     steps: usize,
     processing_resolution: i64,
@@ -200,18 +200,14 @@ pub fn run(a: Args) -> Result<()> {
     inputs.extend(a.geometry.as_deref());
     check_output(&a.out, &inputs)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let cfg = a.guide.config()?;
+    let kind = a.model.kind();
+    let cfg = a.guide.config(kind)?;
     let png = a.model.png()?;
     let images = select(list_images(&a.images)?, a.views, a.view_seed)?;
     let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
-    let steps = a.model.steps.unwrap_or(PAPER_STEPS);
-    let resolution = a.model.resolution.unwrap_or(PAPER_RESOLUTION);
-    let opts = MarigoldOptions {
-        steps: Some(steps),
-        processing_resolution: Some(resolution),
-        ensemble: 1,
-        batch_size: 1,
-    };
+    let opts = a.model.options(true, 1, 1)?;
+    let steps = opts.steps.unwrap_or(kind.paper_steps());
+    let resolution = opts.resolution.unwrap_or(PAPER_RESOLUTION);
     let mut stages = Stages {
         manifest: Manifest::load(&a.out.join("manifest.json"))?,
         out: a.out.clone(),
@@ -226,20 +222,21 @@ pub fn run(a: Args) -> Result<()> {
     let mut fp_model = Fingerprint::new();
     fp_model
         .str(env!("CARGO_PKG_VERSION"))
+        .str(kind.name())
         .str(&a.model.png_bits.to_string())
-        .str(&a.model.weights)
+        .str(a.model.weights())
         .str(a.model.variant.as_deref().unwrap_or(""))
         .str(&format!(
-            "{steps} {resolution} {} {:?} {}",
-            a.model.seed, a.model.noise, a.model.precision
+            "{steps} {resolution} {} {:?} {} {:?}",
+            a.model.seed, a.model.noise, a.model.precision, opts.aovs
         ));
     if let Some(n) = &a.model.noise {
         fp_model.path(n)?;
     }
     // The model's own files (configs and weights), not whatever else its folder holds (the
     // cached text embedding is written there on first use).
-    let root = hub::resolve(&a.model.weights, &marigold::needed_files())?;
-    for alternatives in marigold::needed_files() {
+    let root = hub::resolve(a.model.weights(), &kind.needed_files())?;
+    for alternatives in kind.needed_files() {
         for f in alternatives
             .iter()
             .map(|f| root.join(f))
@@ -307,7 +304,7 @@ pub fn run(a: Args) -> Result<()> {
     stages.run("unguided", &unguided_key, &["unguided/views.json"], |out| {
         let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
         let pb = bar(images.len() as u64, "unguided pass");
-        let p = predict_marigold(&l.model, &images, &opts, &mut l.noise, |name| {
+        let p = l.model.predict(&images, &opts, &mut l.noise, |name| {
             pb.set_message(format!("unguided pass ({name})"));
             pb.inc(1);
         })?;
@@ -353,7 +350,7 @@ pub fn run(a: Args) -> Result<()> {
         let c = consensus_file::read(&out.join("consensus.safetensors"))?;
         let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
         let pb = bar(images.len() as u64, "guided pass");
-        let (p, _) = guide_marigold(&l.model, &images, &c, &opts, &cfg, &mut l.noise, |v| {
+        let (p, _) = l.model.guide(&images, &c, &opts, &cfg, &mut l.noise, |v| {
             pb.set_message(format!("guided pass ({})", v.name));
             pb.inc(1);
         })?;
@@ -402,7 +399,8 @@ pub fn run(a: Args) -> Result<()> {
     }
     let summary = Summary {
         views: names,
-        weights: a.model.weights.clone(),
+        model: kind.name(),
+        weights: a.model.weights().to_string(),
         steps,
         processing_resolution: resolution,
         optimizer: format!("{:?}", cfg.optimizer),

@@ -51,8 +51,15 @@ pub fn copy_dir(from: &Path, to: &Path) {
 /// A private copy of geoid-models' tiny random Marigold model in `dir`/model (runs cache their
 /// text embedding next to the weights, which must not land in the repository).
 pub fn tiny_model(dir: &Path) -> PathBuf {
+    tiny_model_of("marigold-tiny", dir)
+}
+
+/// A private copy of geoid-models' fixture model `fixture` (e.g. `rgbx-tiny`) in `dir`/model.
+pub fn tiny_model_of(fixture: &str, dir: &Path) -> PathBuf {
     let src = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../geoid-models/tests/fixtures/marigold-tiny/model");
+        .join("../geoid-models/tests/fixtures")
+        .join(fixture)
+        .join("model");
     let dst = dir.join("model");
     copy_dir(&src, &dst);
     dst

@@ -50,6 +50,15 @@ impl ViewTargets {
         })
     }
 
+    /// The same tensors, shared.
+    pub fn shallow_clone(&self) -> Self {
+        Self {
+            pixel: self.pixel.shallow_clone(),
+            value: self.value.shallow_clone(),
+            weight: self.weight.shallow_clone(),
+        }
+    }
+
     /// Number of targets.
     pub fn len(&self) -> i64 {
         self.weight.size()[0]

@@ -116,6 +116,19 @@ impl Aov {
     }
 }
 
+/// How to run the pipeline.
+#[derive(Debug, Clone)]
+pub struct RgbXOptions {
+    /// The AOVs, one pass each.
+    pub aovs: Vec<Aov>,
+    /// DDIM steps per pass (paper: 50).
+    pub steps: usize,
+    /// Longer side of the processing grid (paper: 512); 0 processes at the input size.
+    pub resolution: i64,
+    /// Views through the UNet at once (same-size views share a batch).
+    pub batch_size: usize,
+}
+
 #[derive(Debug, Deserialize)]
 struct ModelIndex {
     #[serde(rename = "_class_name", default)]
