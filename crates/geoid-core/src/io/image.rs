@@ -76,14 +76,20 @@ pub fn is_image_file(path: &Path) -> bool {
 /// colour.
 ///
 /// PNG and JPEG values are scaled to `[0, 1]` and returned as stored (no sRGB decoding, see the
-/// module docs); PNG alpha is dropped because no modality uses it. JPEG pixels are returned in
+/// module docs); PNG alpha is dropped because no modality uses it (see [`read_image_and_alpha`]). JPEG pixels are returned in
 /// their stored orientation whatever the EXIF orientation says (see the module docs); CMYK JPEGs
 /// are refused. EXR values are returned as stored.
 pub fn read_image(path: &Path) -> Result<Map> {
+    Ok(read_image_and_alpha(path)?.0)
+}
+
+/// [`read_image`], and the PNG's alpha channel when it has one (`[0, 1]`, one value per pixel),
+/// for a caller that composites transparent photos (VGGT's loader puts them on white).
+pub fn read_image_and_alpha(path: &Path) -> Result<(Map, Option<Vec<f32>>)> {
     match format_of(path) {
         Some(Format::Png) => read_png(path),
-        Some(Format::Jpeg) => read_jpeg(path),
-        Some(Format::Exr) => read_exr(path),
+        Some(Format::Jpeg) => Ok((read_jpeg(path)?, None)),
+        Some(Format::Exr) => Ok((read_exr(path)?, None)),
         None => Err(Error::format(
             path,
             format!("not a supported image file (by its extension); {SUPPORTED}"),
@@ -91,7 +97,7 @@ pub fn read_image(path: &Path) -> Result<Map> {
     }
 }
 
-fn read_png(path: &Path) -> Result<Map> {
+fn read_png(path: &Path) -> Result<(Map, Option<Vec<f32>>)> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let mut decoder = png::Decoder::new(BufReader::new(file));
     // EXPAND turns palette images into RGB(A) and 1/2/4-bit gray into 8-bit, so only 8 and 16
@@ -144,28 +150,37 @@ fn read_png(path: &Path) -> Result<Map> {
         ));
     }
     let mut data = Vec::with_capacity(w * h * keep);
+    let mut alpha = (stored > keep).then(|| Vec::with_capacity(w * h));
+    let max = if bytes_per_sample == 1 {
+        255.0
+    } else {
+        65535.0
+    };
     for y in 0..h {
         let row = &buf[y * info.line_size..y * info.line_size + row_bytes];
-        if bytes_per_sample == 1 {
-            for px in row.chunks_exact(stored) {
-                data.extend(px[..keep].iter().map(|&v| v as f32 / 255.0));
-            }
-        } else {
-            for px in row.chunks_exact(stored * 2) {
-                data.extend(
-                    px[..keep * 2]
-                        .chunks_exact(2)
-                        .map(|s| u16::from_be_bytes([s[0], s[1]]) as f32 / 65535.0),
-                );
+        for px in row.chunks_exact(stored * bytes_per_sample) {
+            let sample = |i: usize| -> f32 {
+                if bytes_per_sample == 1 {
+                    px[i] as f32 / max
+                } else {
+                    u16::from_be_bytes([px[2 * i], px[2 * i + 1]]) as f32 / max
+                }
+            };
+            data.extend((0..keep).map(sample));
+            if let Some(a) = alpha.as_mut() {
+                a.push(sample(keep));
             }
         }
     }
-    Ok(Map {
-        width: w,
-        height: h,
-        channels: keep,
-        data,
-    })
+    Ok((
+        Map {
+            width: w,
+            height: h,
+            channels: keep,
+            data,
+        },
+        alpha,
+    ))
 }
 
 fn read_jpeg(path: &Path) -> Result<Map> {
@@ -715,6 +730,9 @@ mod tests {
             None,
         );
         assert_eq!(read_image(&p).unwrap(), map(1, 1, 3, vec![1.0, 0.0, 0.2]));
+        let (m, alpha) = read_image_and_alpha(&p).unwrap();
+        assert_eq!(m, map(1, 1, 3, vec![1.0, 0.0, 0.2]));
+        assert_eq!(alpha, Some(vec![7.0 / 255.0]));
         // Gray+alpha 16-bit: one channel.
         raw_png(
             &p,
@@ -726,6 +744,7 @@ mod tests {
             None,
         );
         assert_eq!(read_image(&p).unwrap(), map(2, 1, 1, vec![1.0, 0.0]));
+        assert_eq!(read_image_and_alpha(&p).unwrap().1, Some(vec![0.0, 1.0]));
         // Palette 8-bit: expanded to RGB.
         raw_png(
             &p,
@@ -740,6 +759,7 @@ mod tests {
             read_image(&p).unwrap(),
             map(2, 1, 3, vec![1.0, 0.2, 0.0, 0.0, 0.0, 0.0])
         );
+        assert_eq!(read_image_and_alpha(&p).unwrap().1, None);
         // 2-bit gray: levels 0..3 scaled to 0..1.
         raw_png(
             &p,

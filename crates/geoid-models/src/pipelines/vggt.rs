@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use geoid_core::camera::Camera;
 use geoid_core::geometry::Geometry;
 use geoid_core::grid::ViewGrid;
-use geoid_core::io::image::{linear_to_srgb, read_image};
+use geoid_core::io::image::{linear_to_srgb, read_image_and_alpha};
 use geoid_core::io::resample::resize_bicubic;
 use geoid_core::map::Map;
 use tch::{nn::VarStore, Device, Kind, Tensor};
@@ -132,10 +132,18 @@ pub fn preprocess(
     ))
 }
 
-/// A photo with values in [0, 1]: linear EXR is sRGB-encoded and clipped (VGGT, like the
-/// reference loader, sees display images).
+/// A photo with values in [0, 1] as the reference loader sees it: linear EXR sRGB-encoded and
+/// clipped (VGGT sees display images), a transparent PNG composited onto white (`out = rgb * a + (1 - a)`; the reference does it in 8 bits, so values agree to
+/// within its rounding).
 fn photo(path: &Path) -> Result<Map> {
-    let mut map = read_image(path)?;
+    let (mut map, alpha) = read_image_and_alpha(path)?;
+    if let Some(alpha) = alpha {
+        let c = map.channels;
+        for (px, a) in map.data.chunks_exact_mut(c).zip(alpha) {
+            px.iter_mut()
+                .for_each(|v| *v = *v * a + PAD_VALUE * (1.0 - a));
+        }
+    }
     if path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("exr"))
@@ -310,5 +318,34 @@ mod tests {
         assert_eq!(resized_size(784, 1036, Mode::Crop, 518, 14), (518, 686));
         // Already the right size: untouched.
         assert_eq!(resized_size(518, 392, Mode::Crop, 518, 14), (518, 392));
+    }
+
+    #[test]
+    fn transparent_photos_are_composited_onto_white() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v.png");
+        // 14 x 14 RGBA, colour (51, 102, 153) = (0.2, 0.4, 0.6), alpha 0.6 (153) except the
+        // first pixel, which is fully transparent.
+        let mut px: Vec<u8> = (0..14 * 14).flat_map(|_| [51, 102, 153, 153]).collect();
+        px[3] = 0;
+        let file = std::fs::File::create(&path).unwrap();
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), 14, 14);
+        enc.set_color(png::ColorType::Rgba);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().unwrap();
+        w.write_image_data(&px).unwrap();
+        w.finish().unwrap();
+        let images = [InputImage {
+            name: "v".into(),
+            path,
+        }];
+        // The image already fits a 14-wide crop grid: no resampling.
+        let (t, _) = preprocess(&images, Mode::Crop, 14, 14).unwrap();
+        let at = |c: i64, y: i64, x: i64| f64::try_from(t.get(0).get(c).get(y).get(x)).unwrap();
+        // 0.2 * 0.6 + 0.4 = 0.52, 0.4 * 0.6 + 0.4 = 0.64, 0.6 * 0.6 + 0.4 = 0.76.
+        for (c, want) in [(0, 0.52), (1, 0.64), (2, 0.76)] {
+            assert!((at(c, 5, 5) - want).abs() < 1e-6, "{c}: {}", at(c, 5, 5));
+            assert!((at(c, 0, 0) - 1.0).abs() < 1e-6);
+        }
     }
 }
