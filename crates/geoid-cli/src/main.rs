@@ -59,11 +59,12 @@ enum Command {
     /// whole image on a white square; crop centre-crops), resized with Pillow's bicubic; every
     /// view's map from that grid to its image is stored in the file's `views` metadata.
     Geometry(commands::geometry::Args),
-    /// Run a base predictor (Marigold IID Appearance), unguided, on a folder of photos.
+    /// Run a base predictor (Marigold IID Appearance, or RGB<->X with --model rgbx), unguided,
+    /// on a folder of photos.
     ///
     /// Every image is processed independently, as the single-view model was trained: resized so
-    /// its longer side is --resolution, N DDIM steps from seeded noise, decoded, resized back,
-    /// converted to linear albedo, roughness and metallicity. The output folder is what
+    /// its longer side is --resolution, N DDIM steps from seeded noise (RGB<->X: one pass per
+    /// modality), decoded, resized back, converted to linear albedo, roughness and metallicity. The output folder is what
     /// `geoid consensus` and `geoid eval` read as --predictions.
     Predict(commands::predict::Args),
     /// Phase 3: the guided pass of the predictor, pulled towards a consensus file's targets.
@@ -71,16 +72,18 @@ enum Command {
     /// Each view is sampled again from its seeded noise; at every step from --guide-from on, the
     /// Tweedie estimate of the clean latent is decoded, read at the view's targets, and the
     /// latent takes one optimiser step down the weighted Huber loss (eq. 3, 4) before the DDIM
-    /// step. Defaults are the paper's: 512 px, 10 steps, Adam at lr 50, last 80 % guided,
+    /// step. Defaults are the paper's: 512 px, 10 steps and Adam at lr 50 for Marigold, 50 steps
+    /// and lr 10 for RGB<->X (each modality's pass by its own targets), last 80 % guided,
     /// gradient through the UNet.
     Guide(commands::guide::Args),
     /// The whole method: geometry -> unguided predictions -> consensus -> guided predictions
     /// -> held-out consistency of both.
     ///
-    /// Paper defaults: 512 px, 10 DDIM steps, Adam at lr 50 on the last 80 % of the steps,
+    /// Paper defaults: 512 px, 10 DDIM steps and Adam at lr 50 (RGB<->X: 50 steps, lr 10) on the
+    /// last 80 % of the steps,
     /// the consensus defaults of `geoid consensus`. Each stage is skipped on a rerun when its
     /// inputs and settings are unchanged (OUT/manifest.json), so an interrupted run resumes.
-    Run(commands::run::Args),
+    Run(Box<commands::run::Args>),
     /// Export geometry for other 3D tools (COLMAP text model with depth maps, PLY points).
     #[command(subcommand)]
     Export(commands::export::Export),
@@ -125,7 +128,7 @@ fn main() -> ExitCode {
         Command::Geometry(a) => commands::geometry::run(a),
         Command::Predict(a) => commands::predict::run(a),
         Command::Guide(a) => commands::guide::run(a),
-        Command::Run(a) => commands::run::run(a),
+        Command::Run(a) => commands::run::run(*a),
         Command::Export(e) => commands::export::run(e),
         Command::Synth(a) => commands::synth::run(a),
         Command::Bench(b) => commands::bench::run(b),

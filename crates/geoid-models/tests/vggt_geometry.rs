@@ -125,3 +125,44 @@ fn geometry_from_the_tiny_model_holds_its_outputs_and_reads_back_identically() {
         assert_eq!(a.intrinsic_f32(), b.intrinsic_f32());
     }
 }
+
+#[test]
+fn bf16_autocast_stays_close_to_the_f32_reference() {
+    let o: std::collections::HashMap<String, Tensor> =
+        Tensor::read_safetensors(fixture().join("io.safetensors"))
+            .unwrap()
+            .into_iter()
+            .collect();
+    let images = &o["a.images"];
+    let s = images.size();
+    let views: Vec<ViewGrid> = (0..s[0])
+        .map(|i| {
+            let (w, h) = (s[3] as u32, s[2] as u32);
+            ViewGrid::whole_image(format!("f{i}"), w, h, w as usize, h as usize)
+        })
+        .collect();
+    let file = fixture().join("weights.safetensors");
+    let model = VggtGeometry::load(&file, &tiny_config(), Device::Cpu, Precision::Bf16).unwrap();
+    let g = model.geometry(images, views).unwrap();
+    let rel = |a: &[f32], key: &str| {
+        let b = Vec::<f32>::try_from(o[key].to_kind(Kind::Float).flatten(0, -1)).unwrap();
+        let range = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let err = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        err / range
+    };
+    let (depth, points) = (
+        rel(&g.depth, "a.depth"),
+        rel(&g.world_points, "a.world_points"),
+    );
+    eprintln!(
+        "bf16 autocast: depth max error {depth:.2e}, world points {points:.2e} of their range"
+    );
+    // bf16 keeps 8 bits of mantissa (relative step 2^-8 = 3.9e-3): the outputs move by a few
+    // of those steps, and not at all would mean the low precision never ran.
+    assert!(depth > 1e-5 && depth < 5e-2, "depth {depth}");
+    assert!(points > 1e-5 && points < 5e-2, "points {points}");
+}

@@ -347,6 +347,9 @@ pub struct VggtBench {
     /// cpu, cuda, cuda:N or auto.
     #[arg(long, default_value = "auto")]
     pub device: String,
+    /// f32, or bf16 / f16 on a GPU (the reference's autocast, as `geoid geometry` runs it).
+    #[arg(long, default_value = "f32")]
+    pub precision: String,
     /// Write the results as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -354,6 +357,7 @@ pub struct VggtBench {
 
 #[derive(Serialize)]
 struct VggtRow {
+    precision: String,
     frames: i64,
     width: i64,
     height: i64,
@@ -370,9 +374,14 @@ pub fn vggt(a: VggtBench) -> Result<()> {
         bail!("--runs must be at least 1 and --width, --height multiples of 14");
     }
     let device = parse_device(&a.device)?;
+    let precision = Precision::parse(&a.precision)?;
+    check_precision(device, precision)?;
     tch::manual_seed(0);
     let vs = VarStore::new(device);
     let model = Vggt::new(vs.root(), &VggtConfig::vggt_1b())?;
+    if precision != Precision::F32 {
+        geoid_models::pipelines::vggt::autocast_weights(&vs, precision.kind());
+    }
     let _guard = tch::no_grad_guard();
     let mut rows = Vec::new();
     for &s in &a.frames {
@@ -389,6 +398,7 @@ pub fn vggt(a: VggtBench) -> Result<()> {
             return Err(e.into());
         }
         let row = VggtRow {
+            precision: a.precision.clone(),
             frames: s,
             width: a.width,
             height: a.height,

@@ -6,10 +6,11 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use geoid_core::geometry::{self, Geometry};
-use geoid_models::device::{parse_device, Precision};
+use geoid_models::device::{check_precision, parse_device, Precision};
 use geoid_models::models::vggt::VggtConfig;
 use geoid_models::pipelines::vggt::{preprocess, weights_file, Mode, VggtGeometry, VGGT_1B, WIDTH};
 use geoid_models::predict::{list_images, InputImage};
+use geoid_models::tch::Device;
 
 use crate::inputs::check_output;
 use crate::progress::spinner;
@@ -36,6 +37,11 @@ pub struct VggtArgs {
     /// Grid width in pixels (a multiple of 14).
     #[arg(long, default_value_t = WIDTH)]
     pub width: i64,
+    /// VGGT's precision: f32, or bf16 / f16 on a GPU, run as the reference's autocast (the
+    /// aggregator's linear layers and attention in low precision, norms, residuals and the
+    /// heads in f32). auto: bf16 on a GPU, f32 on the CPU.
+    #[arg(long, default_value = "auto")]
+    pub vggt_precision: String,
 }
 
 impl VggtArgs {
@@ -47,14 +53,26 @@ impl VggtArgs {
         Ok(VggtConfig::from_file(path)?)
     }
 
+    /// The precision VGGT runs at on `device`.
+    pub fn precision(&self, device: Device) -> Result<Precision> {
+        let p = match self.vggt_precision.as_str() {
+            "auto" if device == Device::Cpu => Precision::F32,
+            "auto" => Precision::Bf16,
+            other => Precision::parse(other)?,
+        };
+        check_precision(device, p)?;
+        Ok(p)
+    }
+
     /// Runs VGGT on `images`.
     pub fn run(&self, weights: &str, device: &str, images: &[InputImage]) -> Result<Geometry> {
         let cfg = self.config()?;
         let file = weights_file(weights)
             .with_context(|| format!("finding the VGGT weights ({weights})"))?;
         let device = parse_device(device)?;
+        let precision = self.precision(device)?;
         let pb = spinner("loading VGGT");
-        let model = VggtGeometry::load(&file, &cfg, device, Precision::F32)?;
+        let model = VggtGeometry::load(&file, &cfg, device, precision)?;
         pb.set_message(format!("VGGT on {} views", images.len()));
         let mode = match self.mode {
             GridMode::Pad => Mode::Pad,

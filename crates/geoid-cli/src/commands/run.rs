@@ -267,10 +267,12 @@ pub fn run(a: Args) -> Result<()> {
                 .str(&fp_images.hex())
                 .path(&file)?
                 .str(&format!(
-                    "{:?} {:?} {}",
+                    "{:?} {:?} {} {:?}",
                     a.vggt.config()?,
                     a.vggt.mode,
-                    a.vggt.width
+                    a.vggt.width,
+                    a.vggt
+                        .precision(geoid_models::device::parse_device(&a.model.device)?)?
                 ));
         }
     }

@@ -191,6 +191,27 @@ pub fn weights_file(spec: &str) -> Result<PathBuf> {
     }
 }
 
+/// What the reference's bf16 (or f16) autocast does, made permanent: the aggregator's linear
+/// and convolution weights are stored in `kind` (half the memory), so those layers and the
+/// attention run in it, while its LayerNorms, LayerScales, tokens and position embedding stay
+/// f32 - and with them the residual stream - and the heads run in f32 as the reference runs
+/// them (autocast disabled).
+pub fn autocast_weights(vs: &VarStore, kind: Kind) {
+    tch::no_grad(|| {
+        for (name, var) in vs.variables() {
+            let mut parts = name.rsplit('.');
+            let (leaf, module) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
+            let low = name.starts_with("aggregator.")
+                && matches!(leaf, "weight" | "bias")
+                && !module.contains("norm");
+            if low {
+                let mut var = var;
+                var.set_data(&var.to_kind(kind));
+            }
+        }
+    });
+}
+
 /// A loaded VGGT.
 pub struct VggtGeometry {
     model: Vggt,
@@ -199,21 +220,20 @@ pub struct VggtGeometry {
 }
 
 impl VggtGeometry {
-    /// Builds `config`'s model on `device` and loads `file` strictly (the track head skipped).
+    /// Builds `config`'s model on `device` and loads `file` strictly (the track head skipped);
+    /// at bf16 or f16 the aggregator runs as under the reference's autocast.
     pub fn load(
         file: &Path,
         config: &VggtConfig,
         device: Device,
         precision: Precision,
     ) -> Result<Self> {
-        if precision != Precision::F32 {
-            return Err(Error::Input(
-                "VGGT runs in f32 for now (the reference's bf16 autocast is not ported); use --precision f32".into(),
-            ));
-        }
         let mut vs = VarStore::new(device);
         let model = Vggt::new(vs.root(), config)?;
         weights::load(&vs, file, IGNORED)?;
+        if precision != Precision::F32 {
+            autocast_weights(&vs, precision.kind());
+        }
         vs.freeze();
         Ok(Self {
             model,

@@ -2,10 +2,22 @@
 //! `attention.py` `Attention`, `mlp.py` `Mlp`, `layer_scale.py` `LayerScale`): DINO's blocks,
 //! the aggregator's frame and global blocks (with q/k LayerNorm and 2D RoPE), the camera trunk.
 
-use tch::{nn, nn::Module, Tensor};
+use tch::{nn, nn::Module, Kind, Tensor};
 
 use super::rope::RopeTables;
 use crate::nn::{layer_norm, linear};
+
+/// A linear layer on `x` in the layer's own precision. With the weights in bf16 or f16 this
+/// is what autocast does to a linear: inputs cast down, output in the low precision.
+fn linear_in_kind(l: &nn::Linear, x: &Tensor) -> Tensor {
+    l.forward(&x.to_kind(l.ws.kind()))
+}
+
+/// A LayerNorm in f32 whatever its input, as autocast runs it: the residual stream and the
+/// normalised tokens stay f32 when the linear layers run in low precision.
+fn norm_f32(n: &nn::LayerNorm, x: &Tensor) -> Tensor {
+    n.forward(&x.to_kind(Kind::Float))
+}
 
 /// The options of one block.
 #[derive(Debug, Clone, Copy)]
@@ -49,33 +61,33 @@ impl Attention {
     /// x [B, N, C]; `rope` holds the cos/sin of the N tokens' positions.
     fn forward(&self, x: &Tensor, rope: Option<&RopeTables>) -> Tensor {
         let (b, n, c) = x.size3().expect("attention input is [B, N, C]");
-        let qkv = self
-            .qkv
-            .forward(x)
+        let qkv = linear_in_kind(&self.qkv, x)
             .reshape([b, n, 3, self.heads, c / self.heads])
             .permute([2, 0, 3, 1, 4]);
         let (mut q, mut k, v) = (qkv.get(0), qkv.get(1), qkv.get(2));
         if let Some(qn) = &self.q_norm {
-            q = qn.forward(&q);
+            q = norm_f32(qn, &q);
         }
         if let Some(kn) = &self.k_norm {
-            k = kn.forward(&k);
+            k = norm_f32(kn, &k);
         }
         if let Some(r) = rope {
             q = r.apply(&q);
             k = r.apply(&k);
         }
+        // Attention in the projections' precision (autocast casts all three inputs).
+        let kind = self.qkv.ws.kind();
         let out = Tensor::scaled_dot_product_attention(
-            &q,
-            &k,
-            &v,
+            &q.to_kind(kind),
+            &k.to_kind(kind),
+            &v.to_kind(kind),
             None::<Tensor>,
             0.0,
             false,
             None,
             false,
         );
-        self.proj.forward(&out.transpose(1, 2).reshape([b, n, c]))
+        linear_in_kind(&self.proj, &out.transpose(1, 2).reshape([b, n, c]))
     }
 }
 
@@ -110,17 +122,17 @@ impl Block {
         }
     }
 
-    /// x [B, N, C] -> [B, N, C].
+    /// x [B, N, C] -> [B, N, C]. The additions promote to the wider type, so with low-precision
+    /// linear layers the residual stream stays in f32, as under autocast.
     pub fn forward(&self, x: &Tensor, rope: Option<&RopeTables>) -> Tensor {
         let scale = |t: Tensor, g: &Option<Tensor>| match g {
             Some(g) => t * g,
             None => t,
         };
-        let a = self.attn.forward(&self.norm1.forward(x), rope);
+        let a = self.attn.forward(&norm_f32(&self.norm1, x), rope);
         let x = x + scale(a, &self.ls1);
-        let m = self
-            .fc2
-            .forward(&self.fc1.forward(&self.norm2.forward(&x)).gelu("none"));
+        let h = linear_in_kind(&self.fc1, &norm_f32(&self.norm2, &x)).gelu("none");
+        let m = linear_in_kind(&self.fc2, &h);
         &x + scale(m, &self.ls2)
     }
 }

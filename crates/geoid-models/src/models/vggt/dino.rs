@@ -107,7 +107,12 @@ impl DinoV2 {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, _, h, w) = x.size4()?;
         let (hp, wp) = (h / self.patch_size, w / self.patch_size);
-        let patches = self.proj.forward(x).flatten(2, -1).transpose(1, 2);
+        let patches = self
+            .proj
+            .forward(&x.to_kind(self.proj.ws.kind()))
+            .to_kind(Kind::Float)
+            .flatten(2, -1)
+            .transpose(1, 2);
         let tokens = Tensor::cat(&[self.cls_token.expand([b, -1, -1], false), patches], 1);
         let mut tokens = tokens + self.pos_encoding(hp, wp)?;
         if let Some(reg) = &self.register_tokens {
@@ -124,7 +129,7 @@ impl DinoV2 {
         for blk in &self.blocks {
             tokens = blk.forward(&tokens, None);
         }
-        let normed = self.norm.forward(&tokens);
+        let normed = self.norm.forward(&tokens.to_kind(Kind::Float));
         let skip = 1 + self.register_tokens.as_ref().map_or(0, |r| r.size()[1]);
         let n = normed.size()[1];
         Ok(normed.narrow(1, skip, n - skip))
