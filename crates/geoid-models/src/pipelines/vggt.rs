@@ -286,14 +286,12 @@ impl VggtGeometry {
     }
 }
 
-/// On the CPU, refuses a run whose activations would not fit in the memory available, before
-/// allocating them: the kept aggregator layers, the tokens of one block and a chunk of DPT
-/// features, against MemAvailable. (libtorch does not report free GPU memory through tch; a
-/// GPU run that does not fit fails with libtorch's out-of-memory error.)
+/// Refuses a run whose activations would not fit in the memory available, before allocating
+/// them: the kept aggregator layers, the tokens of one block and a chunk of DPT features (the
+/// residual stream is f32 at any precision), against MemAvailable on the CPU and the free
+/// memory `nvidia-smi` reports for a GPU (libtorch does not report it through tch; without
+/// `nvidia-smi` a GPU run that does not fit fails with libtorch's out-of-memory error).
 fn check_memory(device: Device, images: &Tensor, cfg: &VggtConfig) -> Result<()> {
-    if device != Device::Cpu {
-        return Ok(());
-    }
     let s = images.size();
     let (frames, h, w) = (s[0] as f64, s[2] as f64, s[3] as f64);
     let p = cfg.patch_size as f64;
@@ -305,10 +303,14 @@ fn check_memory(device: Device, images: &Tensor, cfg: &VggtConfig) -> Result<()>
         * (kept * tokens * 2.0 * c
             + 12.0 * tokens * c
             + chunk * h * w * cfg.dpt.features as f64 * 8.0);
-    if let Some(avail) = mem_available() {
+    let (avail, place) = match device {
+        Device::Cuda(i) => (gpu_free_bytes(i), format!("free on GPU {i}")),
+        _ => (mem_available(), "available".to_string()),
+    };
+    if let Some(avail) = avail {
         if bytes > avail as f64 {
             return Err(Error::Input(format!(
-                "{} frames of {}x{} need about {:.1} GB for VGGT's activations, {:.1} GB are available; use fewer views (--views) or a smaller --width",
+                "{} frames of {}x{} need about {:.1} GB for VGGT's activations, {:.1} GB are {place}; use fewer views (--views) or a smaller --width",
                 frames,
                 w,
                 h,
@@ -318,6 +320,41 @@ fn check_memory(device: Device, images: &Tensor, cfg: &VggtConfig) -> Result<()>
         }
     }
     Ok(())
+}
+
+/// The free memory of CUDA device `index` (as this process numbers it) by `nvidia-smi`.
+fn gpu_free_bytes(index: usize) -> Option<u64> {
+    let visible = std::env::var("CUDA_VISIBLE_DEVICES").ok();
+    let id = nvidia_smi_id(index, visible.as_deref())?;
+    let out = std::process::Command::new("nvidia-smi")
+        .args([
+            "--query-gpu=memory.free",
+            "--format=csv,noheader,nounits",
+            &format!("--id={id}"),
+        ])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())?;
+    parse_mib(&String::from_utf8_lossy(&out.stdout))
+}
+
+/// The `nvidia-smi --id` of the process's CUDA device `index`: the index itself, or the
+/// index-th entry of CUDA_VISIBLE_DEVICES (an index or a UUID) when that is set.
+fn nvidia_smi_id(index: usize, visible: Option<&str>) -> Option<String> {
+    match visible {
+        None => Some(index.to_string()),
+        Some(list) => list
+            .split(',')
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .nth(index)
+            .map(str::to_string),
+    }
+}
+
+/// The first line of a `nounits` memory query, in MiB, as bytes.
+fn parse_mib(text: &str) -> Option<u64> {
+    Some(text.lines().next()?.trim().parse::<u64>().ok()? * 1024 * 1024)
 }
 
 fn mem_available() -> Option<u64> {
@@ -338,6 +375,19 @@ mod tests {
         assert_eq!(resized_size(784, 1036, Mode::Crop, 518, 14), (518, 686));
         // Already the right size: untouched.
         assert_eq!(resized_size(518, 392, Mode::Crop, 518, 14), (518, 392));
+    }
+
+    #[test]
+    fn gpu_memory_is_asked_of_the_device_this_process_sees() {
+        assert_eq!(nvidia_smi_id(1, None).as_deref(), Some("1"));
+        assert_eq!(nvidia_smi_id(1, Some("3, 5")).as_deref(), Some("5"));
+        assert_eq!(
+            nvidia_smi_id(0, Some("GPU-8f2a")).as_deref(),
+            Some("GPU-8f2a")
+        );
+        assert_eq!(nvidia_smi_id(2, Some("3,5")), None);
+        assert_eq!(parse_mib("80000\n"), Some(80000 * 1024 * 1024));
+        assert_eq!(parse_mib("[N/A]"), None);
     }
 
     #[test]
