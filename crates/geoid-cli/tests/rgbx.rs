@@ -5,26 +5,11 @@ mod common;
 
 use std::path::Path;
 
-use common::{err, ok, tiny_model, tiny_model_of};
+use common::{err, ok, small_scene, tiny_model, tiny_model_of};
 
 /// A 4-view synthetic scene with 64 x 48 photos; returns the model folder.
 fn scene(d: &Path) -> String {
-    ok(&[
-        "synth",
-        "--out",
-        d.to_str().unwrap(),
-        "--views",
-        "4",
-        "--width",
-        "32",
-        "--height",
-        "24",
-        "--pred-width",
-        "64",
-        "--pred-height",
-        "48",
-        "--photos",
-    ]);
+    small_scene(d);
     tiny_model_of("rgbx-tiny", d).to_str().unwrap().to_string()
 }
 

@@ -7,27 +7,12 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-use common::{ok, strs, tiny_model};
+use common::{ok, small_scene, strs, tiny_model};
 use std::time::{Duration, Instant};
 
 /// A 4-view synthetic scene with photos (64 x 48) and a private copy of the tiny model.
 fn scene(d: &Path) -> PathBuf {
-    ok(&[
-        "synth",
-        "--out",
-        d.to_str().unwrap(),
-        "--views",
-        "4",
-        "--width",
-        "32",
-        "--height",
-        "24",
-        "--pred-width",
-        "64",
-        "--pred-height",
-        "48",
-        "--photos",
-    ]);
+    small_scene(d);
     tiny_model(d)
 }
 

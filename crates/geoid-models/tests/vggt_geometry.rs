@@ -8,7 +8,7 @@ use std::path::Path;
 
 use common::{tiny_vggt_config as tiny_config, vggt_fixture as fixture};
 
-use geoid_core::geometry::file;
+use geoid_core::geometry::{file, Geometry};
 use geoid_core::grid::ViewGrid;
 use geoid_core::io::image::{write_png, PngBits};
 use geoid_core::map::Map;
@@ -70,8 +70,8 @@ fn crop_mode_centre_crops_tall_images_and_pads_mixed_heights() {
     assert!(preprocess(&[grey(dir.path(), "x", 10, 10)], Mode::Crop, 50, 14).is_err());
 }
 
-#[test]
-fn geometry_from_the_tiny_model_holds_its_outputs_and_reads_back_identically() {
+/// The tiny model at `precision` on the oracle's case a, and the oracle.
+fn tiny_case_a(precision: Precision) -> (Geometry, std::collections::HashMap<String, Tensor>) {
     let o: std::collections::HashMap<String, Tensor> =
         Tensor::read_safetensors(fixture().join("io.safetensors"))
             .unwrap()
@@ -79,25 +79,20 @@ fn geometry_from_the_tiny_model_holds_its_outputs_and_reads_back_identically() {
             .collect();
     let images = &o["a.images"];
     let s = images.size();
-    let model = VggtGeometry::load(
-        &fixture().join("weights.safetensors"),
-        &tiny_config(),
-        Device::Cpu,
-        Precision::F32,
-    )
-    .unwrap();
+    let file = fixture().join("weights.safetensors");
+    let model = VggtGeometry::load(&file, &tiny_config(), Device::Cpu, precision).unwrap();
     let views: Vec<ViewGrid> = (0..s[0])
         .map(|i| {
-            ViewGrid::whole_image(
-                format!("f{i}"),
-                s[3] as u32,
-                s[2] as u32,
-                s[3] as usize,
-                s[2] as usize,
-            )
+            let (w, h) = (s[3] as u32, s[2] as u32);
+            ViewGrid::whole_image(format!("f{i}"), w, h, w as usize, h as usize)
         })
         .collect();
-    let g = model.geometry(images, views).unwrap();
+    (model.geometry(images, views).unwrap(), o)
+}
+
+#[test]
+fn geometry_from_the_tiny_model_holds_its_outputs_and_reads_back_identically() {
+    let (g, o) = tiny_case_a(Precision::F32);
     let flat = |t: &Tensor| Vec::<f32>::try_from(t.to_kind(Kind::Float).flatten(0, -1)).unwrap();
     let err = |a: &[f32], b: &[f32]| {
         a.iter()
@@ -128,22 +123,7 @@ fn geometry_from_the_tiny_model_holds_its_outputs_and_reads_back_identically() {
 
 #[test]
 fn bf16_autocast_stays_close_to_the_f32_reference() {
-    let o: std::collections::HashMap<String, Tensor> =
-        Tensor::read_safetensors(fixture().join("io.safetensors"))
-            .unwrap()
-            .into_iter()
-            .collect();
-    let images = &o["a.images"];
-    let s = images.size();
-    let views: Vec<ViewGrid> = (0..s[0])
-        .map(|i| {
-            let (w, h) = (s[3] as u32, s[2] as u32);
-            ViewGrid::whole_image(format!("f{i}"), w, h, w as usize, h as usize)
-        })
-        .collect();
-    let file = fixture().join("weights.safetensors");
-    let model = VggtGeometry::load(&file, &tiny_config(), Device::Cpu, Precision::Bf16).unwrap();
-    let g = model.geometry(images, views).unwrap();
+    let (g, o) = tiny_case_a(Precision::Bf16);
     let rel = |a: &[f32], key: &str| {
         let b = Vec::<f32>::try_from(o[key].to_kind(Kind::Float).flatten(0, -1)).unwrap();
         let range = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));

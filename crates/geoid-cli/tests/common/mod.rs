@@ -64,3 +64,23 @@ pub fn tiny_model_of(fixture: &str, dir: &Path) -> PathBuf {
     copy_dir(&src, &dst);
     dst
 }
+
+/// A 4-view synthetic scene in `d` (geometry at 32 x 24, photos and predictions at 64 x 48).
+pub fn small_scene(d: &Path) {
+    ok(&[
+        "synth",
+        "--out",
+        d.to_str().unwrap(),
+        "--views",
+        "4",
+        "--width",
+        "32",
+        "--height",
+        "24",
+        "--pred-width",
+        "64",
+        "--pred-height",
+        "48",
+        "--photos",
+    ]);
+}

@@ -138,13 +138,13 @@ pub fn text_encoder(
     )
 }
 
-/// A UNet and a VAE of the given architectures with random weights, frozen at `precision`:
-/// what the benchmarks run, which need the shapes and the arithmetic but no checkpoint.
+/// A UNet of the architecture `unet` and the SD2 VAE (both predictors') with random weights,
+/// frozen at `precision`: what the benchmarks run, which need the shapes and the arithmetic
+/// but no checkpoint.
 pub fn random_pair(
     device: Device,
     precision: Precision,
     unet: &UNetConfig,
-    vae: &VaeConfig,
 ) -> Result<(Loaded<UNet2DConditionModel>, Loaded<AutoencoderKL>)> {
     let finish = |mut vs: VarStore| {
         vs.set_kind(precision.kind());
@@ -154,7 +154,7 @@ pub fn random_pair(
     let unet_vs = VarStore::new(device);
     let unet = UNet2DConditionModel::new(unet_vs.root(), unet)?;
     let vae_vs = VarStore::new(device);
-    let vae = AutoencoderKL::new(vae_vs.root(), vae);
+    let vae = AutoencoderKL::new(vae_vs.root(), &VaeConfig::stable_diffusion_2());
     Ok((
         Loaded {
             model: unet,

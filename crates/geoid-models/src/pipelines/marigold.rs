@@ -187,13 +187,10 @@ impl Marigold {
     /// with random weights and a random text embedding: for benchmarks, which need the shapes
     /// and the arithmetic but no checkpoint.
     pub fn random(device: Device, precision: Precision) -> Result<Self> {
-        use crate::models::unet::UNetConfig;
-        use crate::models::vae::VaeConfig;
         let (unet, vae) = components::random_pair(
             device,
             precision,
-            &UNetConfig::marigold_iid_appearance(),
-            &VaeConfig::stable_diffusion_2(),
+            &crate::models::unet::UNetConfig::marigold_iid_appearance(),
         )?;
         Ok(Self {
             unet,

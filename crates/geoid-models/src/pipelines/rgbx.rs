@@ -239,13 +239,10 @@ impl RgbX {
     /// The full-size architecture (the SD 2.1 UNet with 8 input channels, the SD2 VAE, the
     /// demo's scheduler) with random weights and random prompt embeddings: for benchmarks.
     pub fn random(device: Device, precision: Precision) -> Result<Self> {
-        use crate::models::unet::UNetConfig;
-        use crate::models::vae::VaeConfig;
         let (unet, vae) = components::random_pair(
             device,
             precision,
-            &UNetConfig::rgb_to_x(),
-            &VaeConfig::stable_diffusion_2(),
+            &crate::models::unet::UNetConfig::rgb_to_x(),
         )?;
         Ok(Self {
             unet,
