@@ -137,3 +137,68 @@ fn model_mismatches_are_named() {
     let msg = err(&args);
     assert!(msg.contains("unknown modality 'depth'"), "{msg}");
 }
+
+#[test]
+fn noise_from_a_file_holds_one_slice_per_modality() {
+    use geoid_core::io::safetensors::{SafetensorsWriter, TensorData};
+    use geoid_models::pipelines::noise::seeded;
+    let d = tempfile::tempdir().unwrap();
+    let model = scene(d.path());
+    let images = d.path().join("images");
+    // 64 x 48 photos at 32 px: 32 x int(32 * 0.75) = 32 x 24, latent (factor 2) 12 x 16; the
+    // five modalities' draws are members 0..5 of the view's seeded noise.
+    let shape = [4i64, 12, 16];
+    let mut w = SafetensorsWriter::new();
+    let names: Vec<String> = std::fs::read_dir(&images)
+        .unwrap()
+        .map(|e| {
+            e.unwrap()
+                .path()
+                .file_stem()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    let data: Vec<Vec<f32>> = names
+        .iter()
+        .map(|n| {
+            (0..5)
+                .flat_map(|m| Vec::<f32>::try_from(seeded(9, n, m, &shape).flatten(0, -1)).unwrap())
+                .collect()
+        })
+        .collect();
+    for (n, v) in names.iter().zip(&data) {
+        w.add(n, &[5, 4, 12, 16], TensorData::F32(v));
+    }
+    let noise = d.path().join("noise.safetensors");
+    w.write(&noise).unwrap();
+    let metallic = |out: &Path| {
+        let p = geoid_core::predictions::folder::read_any(out).unwrap();
+        p.get(geoid_core::predictions::Modality::Metallic)
+            .unwrap()
+            .to_vec()
+    };
+    let mut outs = Vec::new();
+    for (tag, extra) in [
+        ("seeded", ["--seed", "9"]),
+        ("file", ["--noise", noise.to_str().unwrap()]),
+    ] {
+        let out = d.path().join(tag);
+        let mut args = vec!["-q", "predict", "--images", images.to_str().unwrap()];
+        args.extend([
+            "--out",
+            out.to_str().unwrap(),
+            "--model",
+            "rgbx",
+            "--weights",
+            &model,
+        ]);
+        args.extend(["--resolution", "32", "--steps", "2", "--device", "cpu"]);
+        args.extend(["--modalities", "metallic"]);
+        args.extend(extra);
+        ok(&args);
+        outs.push(metallic(&out));
+    }
+    assert_eq!(outs[0], outs[1]);
+}
