@@ -101,7 +101,45 @@ fn print_version() {
     println!("{}", geoid_models::device::TorchInfo::current().describe());
 }
 
+/// libtorch reports failures such as running out of GPU memory as panics of tch's tensor
+/// operations; they get a one-line error with what to change instead of a backtrace prompt.
+/// Other panics are bugs and keep the default report.
+fn install_panic_hook() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let text = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        let Some(msg) = torch_error_message(text) else {
+            return default(info);
+        };
+        eprintln!("error: libtorch failed: {msg}");
+        if msg.contains("out of memory") {
+            eprintln!(
+                "hint: use fewer views (--views), a lower --resolution, or --precision bf16 on a GPU"
+            );
+        }
+    }));
+}
+
+/// The first line of libtorch's message in a tch panic (`... Err value: Torch("message\n
+/// Exception raised from ...")`, newlines escaped by Debug).
+fn torch_error_message(panic: &str) -> Option<&str> {
+    let start = panic.find("Torch(\"")? + "Torch(\"".len();
+    let rest = &panic[start..];
+    let end = [rest.find("\\n"), rest.find("\")")]
+        .into_iter()
+        .flatten()
+        .min()
+        .unwrap_or(rest.len());
+    Some(&rest[..end])
+}
+
 fn main() -> ExitCode {
+    install_panic_hook();
     if std::env::args()
         .skip(1)
         .any(|a| a == "--version" || a == "-V")
@@ -139,5 +177,24 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::torch_error_message;
+
+    #[test]
+    fn libtorch_panics_become_their_first_line() {
+        let p = r#"called `Result::unwrap()` on an `Err` value: Torch("CUDA out of memory. Tried to allocate 2.00 GiB\nException raised from malloc at c10/cuda/CUDACachingAllocator.cpp:1 (most recent call first):\nframe #0: ...")"#;
+        assert_eq!(
+            torch_error_message(p),
+            Some("CUDA out of memory. Tried to allocate 2.00 GiB")
+        );
+        assert_eq!(
+            torch_error_message(r#"Err value: Torch("short")"#),
+            Some("short")
+        );
+        assert_eq!(torch_error_message("index out of bounds"), None);
     }
 }

@@ -145,10 +145,8 @@ fn noise_from_a_file_holds_one_slice_per_modality() {
     let d = tempfile::tempdir().unwrap();
     let model = scene(d.path());
     let images = d.path().join("images");
-    // 64 x 48 photos at 32 px: 32 x int(32 * 0.75) = 32 x 24, latent (factor 2) 12 x 16; the
-    // five modalities' draws are members 0..5 of the view's seeded noise.
+    // 64 x 48 photos at 32 px: 32 x int(32 * 0.75) = 32 x 24, latent (factor 2) 12 x 16.
     let shape = [4i64, 12, 16];
-    let mut w = SafetensorsWriter::new();
     let names: Vec<String> = std::fs::read_dir(&images)
         .unwrap()
         .map(|e| {
@@ -160,30 +158,32 @@ fn noise_from_a_file_holds_one_slice_per_modality() {
                 .into_owned()
         })
         .collect();
-    let data: Vec<Vec<f32>> = names
-        .iter()
-        .map(|n| {
-            (0..5)
-                .flat_map(|m| Vec::<f32>::try_from(seeded(9, n, m, &shape).flatten(0, -1)).unwrap())
-                .collect()
-        })
-        .collect();
-    for (n, v) in names.iter().zip(&data) {
-        w.add(n, &[5, 4, 12, 16], TensorData::F32(v));
-    }
-    let noise = d.path().join("noise.safetensors");
-    w.write(&noise).unwrap();
-    let metallic = |out: &Path| {
-        let p = geoid_core::predictions::folder::read_any(out).unwrap();
-        p.get(geoid_core::predictions::Modality::Metallic)
-            .unwrap()
-            .to_vec()
+    // A file whose slice `m` per view is seed `seed_of(m)`'s draw for member m.
+    let noise_file = |tag: &str, seed_of: &dyn Fn(usize) -> u64| {
+        let mut w = SafetensorsWriter::new();
+        let data: Vec<Vec<f32>> = names
+            .iter()
+            .map(|n| {
+                (0..5)
+                    .flat_map(|m| {
+                        let t = seeded(seed_of(m), n, m, &shape);
+                        Vec::<f32>::try_from(t.flatten(0, -1)).unwrap()
+                    })
+                    .collect()
+            })
+            .collect();
+        for (n, v) in names.iter().zip(&data) {
+            w.add(n, &[5, 4, 12, 16], TensorData::F32(v));
+        }
+        let path = d.path().join(format!("{tag}.safetensors"));
+        w.write(&path).unwrap();
+        path.to_str().unwrap().to_string()
     };
-    let mut outs = Vec::new();
-    for (tag, extra) in [
-        ("seeded", ["--seed", "9"]),
-        ("file", ["--noise", noise.to_str().unwrap()]),
-    ] {
+    // Metallic is slice 3: only that slice holds the seeded run's draw in `own`, and only that
+    // one differs from it in `other`.
+    let own = noise_file("own", &|m| if m == 3 { 9 } else { 77 });
+    let other = noise_file("other", &|m| if m == 3 { 77 } else { 9 });
+    let metallic = |tag: &str, extra: [&str; 2]| {
         let out = d.path().join(tag);
         let mut args = vec!["-q", "predict", "--images", images.to_str().unwrap()];
         args.extend([
@@ -198,7 +198,12 @@ fn noise_from_a_file_holds_one_slice_per_modality() {
         args.extend(["--modalities", "metallic"]);
         args.extend(extra);
         ok(&args);
-        outs.push(metallic(&out));
-    }
-    assert_eq!(outs[0], outs[1]);
+        let p = geoid_core::predictions::folder::read_any(&out).unwrap();
+        p.get(geoid_core::predictions::Modality::Metallic)
+            .unwrap()
+            .to_vec()
+    };
+    let seeded_run = metallic("seeded", ["--seed", "9"]);
+    assert_eq!(metallic("own", ["--noise", &own]), seeded_run);
+    assert_ne!(metallic("other", ["--noise", &other]), seeded_run);
 }

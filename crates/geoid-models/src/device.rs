@@ -86,6 +86,67 @@ pub fn check_precision(device: Device, precision: Precision) -> Result<()> {
     Ok(())
 }
 
+/// One field of `nvidia-smi --query-gpu` (e.g. `memory.free`, `compute_cap`) for CUDA device
+/// `index` as this process numbers it, without units; `None` where `nvidia-smi` is missing or
+/// says nothing usable. (CUDA numbers devices fastest first unless CUDA_DEVICE_ORDER is
+/// PCI_BUS_ID, `nvidia-smi` by bus: on a machine of mixed GPUs without CUDA_VISIBLE_DEVICES the
+/// two can differ.)
+pub fn nvidia_smi(index: usize, field: &str) -> Option<String> {
+    let visible = std::env::var("CUDA_VISIBLE_DEVICES").ok();
+    let id = nvidia_smi_id(index, visible.as_deref())?;
+    let out = std::process::Command::new("nvidia-smi")
+        .args([
+            &format!("--query-gpu={field}"),
+            "--format=csv,noheader,nounits",
+            &format!("--id={id}"),
+        ])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())?;
+    first_value(&String::from_utf8_lossy(&out.stdout))
+}
+
+/// The `nvidia-smi --id` of the process's CUDA device `index`: the index itself, or the
+/// index-th entry of CUDA_VISIBLE_DEVICES (an index or a UUID) when that is set.
+fn nvidia_smi_id(index: usize, visible: Option<&str>) -> Option<String> {
+    match visible {
+        None => Some(index.to_string()),
+        Some(list) => list
+            .split(',')
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .nth(index)
+            .map(str::to_string),
+    }
+}
+
+/// The first line of a query's output, unless it is empty or `[N/A]`-like.
+fn first_value(text: &str) -> Option<String> {
+    let v = text.lines().next()?.trim();
+    (!v.is_empty() && !v.starts_with('[')).then(|| v.to_string())
+}
+
+/// The precision VGGT runs at by default on `device`, as the reference picks its autocast type:
+/// bf16 on GPUs of compute capability 8 and up, f16 below; f32 on the CPU, on Apple GPUs and
+/// where the capability cannot be read.
+pub fn vggt_default_precision(device: Device) -> Precision {
+    let Device::Cuda(i) = device else {
+        return Precision::F32;
+    };
+    let major = nvidia_smi(i, "compute_cap")
+        .and_then(|c| c.split('.').next().and_then(|m| m.parse::<u32>().ok()));
+    match major {
+        Some(m) if m >= 8 => Precision::Bf16,
+        Some(_) => Precision::F16,
+        None => {
+            tracing::warn!(
+                "cannot read GPU {i}'s compute capability (nvidia-smi); VGGT runs in f32"
+            );
+            Precision::F32
+        }
+    }
+}
+
 /// The libtorch this process runs on and the devices it can use, for `geoid --version`.
 #[derive(Debug, Clone)]
 pub struct TorchInfo {
@@ -177,4 +238,24 @@ fn read_version(lib: &std::path::Path) -> Option<String> {
     std::fs::read_to_string(root.join("build-version"))
         .ok()
         .map(|s| s.trim().to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gpu_queries_go_to_the_device_this_process_sees() {
+        assert_eq!(nvidia_smi_id(1, None).as_deref(), Some("1"));
+        assert_eq!(nvidia_smi_id(1, Some("3, 5")).as_deref(), Some("5"));
+        assert_eq!(
+            nvidia_smi_id(0, Some("GPU-8f2a")).as_deref(),
+            Some("GPU-8f2a")
+        );
+        assert_eq!(nvidia_smi_id(2, Some("3,5")), None);
+        assert_eq!(first_value("80000\n").as_deref(), Some("80000"));
+        assert_eq!(first_value("[N/A]\n"), None);
+        assert_eq!(vggt_default_precision(Device::Cpu), Precision::F32);
+        assert_eq!(vggt_default_precision(Device::Mps), Precision::F32);
+    }
 }

@@ -13,8 +13,8 @@ use crate::guidance::{guided_sample, GuidanceConfig, StepLog, ViewTargets};
 use crate::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions, ProcessingGrid};
 use crate::pipelines::rgbx::{RgbX, RgbXGuided, RgbXOptions};
 use crate::predict::{
-    image_tensor, marigold_maps, rgbx_noise, to_map, AovMaps, InputImage, NoiseSource,
-    PredictOutput,
+    image_tensor, marigold_maps, rgbx_noise, to_map, whole_image_grid, AovMaps, InputImage,
+    NoiseSource, PhotoEncoding, PredictOutput,
 };
 
 /// The targets of view `view` (consensus order) for each modality in [`Modality::ALL`] order,
@@ -89,6 +89,7 @@ fn consensus_image<'a>(
     consensus: &Consensus,
     vi: usize,
     images: &'a [InputImage],
+    encoding: PhotoEncoding,
 ) -> Result<(&'a InputImage, tch::Tensor)> {
     let view = &consensus.views[vi];
     let Some(img) = images.iter().find(|i| i.name == view.name) else {
@@ -97,7 +98,7 @@ fn consensus_image<'a>(
             view.name
         )));
     };
-    let image = image_tensor(&img.path)?;
+    let image = image_tensor(&img.path, encoding)?;
     let s = image.size();
     let (h, w) = (s[2], s[3]);
     if (view.image_width as i64, view.image_height as i64) != (w, h) {
@@ -110,10 +111,6 @@ fn consensus_image<'a>(
         )));
     }
     Ok((img, image))
-}
-
-fn whole_image(name: &str, (h, w): (i64, i64)) -> ViewGrid {
-    ViewGrid::whole_image(name.to_string(), w as u32, h as u32, w as usize, h as usize)
 }
 
 fn target_counts(targets: &[ViewTargets]) -> [usize; 3] {
@@ -139,7 +136,7 @@ pub fn guide_marigold(
     let mut maps: [Vec<Map>; 3] = Default::default();
     let mut logs = Vec::new();
     for vi in 0..consensus.views.len() {
-        let (img, image) = consensus_image(consensus, vi, images)?;
+        let (img, image) = consensus_image(consensus, vi, images, PhotoEncoding::Display)?;
         let s = image.size();
         let (image_latent, grid) = model.image_latents(&image, resolution, 1)?;
         let targets = vec![view_targets(consensus, vi, &grid, image_latent.device())?];
@@ -160,7 +157,7 @@ pub fn guide_marigold(
         maps[0].push(a);
         maps[1].push(r);
         maps[2].push(m);
-        views.push(whole_image(&img.name, (s[2], s[3])));
+        views.push(whole_image_grid(&img.name, &image));
         let done = GuidedView {
             name: img.name.clone(),
             targets: target_counts(&targets[0]),
@@ -200,7 +197,7 @@ pub fn guide_rgbx(
     let mut maps = AovMaps::default();
     let mut logs = Vec::new();
     for vi in 0..consensus.views.len() {
-        let (img, image) = consensus_image(consensus, vi, images)?;
+        let (img, image) = consensus_image(consensus, vi, images, PhotoEncoding::Linear)?;
         let s = image.size();
         let (image_latent, grid) = model.image_latents(&image, opts.resolution)?;
         let all = view_targets(consensus, vi, &grid, image_latent.device())?;
@@ -212,15 +209,14 @@ pub fn guide_rgbx(
                 .get(aov.index() as i64)
                 .unsqueeze(0)
                 .to_kind(model.kind());
-            let modality = Modality::ALL.iter().position(|m| m.name() == aov.name());
-            let latent = match modality {
-                Some(mi) => {
+            let latent = match aov.modality() {
+                Some(m) => {
                     let guided = RgbXGuided {
                         model,
                         image_latent: image_latent.shallow_clone(),
                         aov,
                     };
-                    let targets = vec![vec![all[mi].shallow_clone()]];
+                    let targets = vec![vec![all[m.index()].shallow_clone()]];
                     let (latent, log) = guided_sample(&guided, &scheduler, &x_t, &targets, cfg)?;
                     passes.push(GuidedPass {
                         label: aov.name().into(),
@@ -233,7 +229,7 @@ pub fn guide_rgbx(
             let out = model.finish(&tch::no_grad(|| model.decode(&latent, aov)), (s[2], s[3]))?;
             maps.push(aov, to_map(&out.get(0))?);
         }
-        views.push(whole_image(&img.name, (s[2], s[3])));
+        views.push(whole_image_grid(&img.name, &image));
         let done = GuidedView {
             name: img.name.clone(),
             targets: target_counts(&all),
@@ -269,6 +265,20 @@ mod tests {
         let (u, v) = m.apply(63.0, 47.0);
         assert!(
             (u - 31.25).abs() < 1e-12 && (v - 23.25).abs() < 1e-12,
+            "{u} {v}"
+        );
+        // RGB<->X floors each side on its own: a 22 wide, 30 high image (predicted at its size)
+        // at 32 is processed at 22 x 32 (width 23 floored to 22): y scales by 32 / 30, x not at
+        // all, so p_y = (v + 0.5) * 32 / 30 - 0.5.
+        let pred = ViewGrid::whole_image("w", 22, 30, 22, 30);
+        let grid = ProcessingGrid {
+            resized: (32, 22),
+            padding: (0, 0),
+            latent: (16, 11),
+        };
+        let (u, v) = to_processing(&pred, &grid).apply(5.0, 29.0);
+        assert!(
+            (u - 5.0).abs() < 1e-12 && (v - (29.5 * 32.0 / 30.0 - 0.5)).abs() < 1e-12,
             "{u} {v}"
         );
     }

@@ -57,3 +57,18 @@ pub fn layer_norm(vs: nn::Path, dim: i64, eps: f64) -> nn::LayerNorm {
         },
     )
 }
+
+/// Stores the parameter `t` in `kind` in place: every handle to it (the VarStore's, the
+/// layer's) sees the new precision, as `param.data = param.data.to(kind)` does in PyTorch.
+pub fn store_in(t: &tch::Tensor, kind: tch::Kind) {
+    let mut handle = t.shallow_clone();
+    tch::no_grad(|| handle.set_data(&handle.to_kind(kind)));
+}
+
+/// A linear layer's weight and bias stored in `kind` (see [`store_in`]).
+pub fn linear_in(l: &nn::Linear, kind: tch::Kind) {
+    store_in(&l.ws, kind);
+    if let Some(b) = &l.bs {
+        store_in(b, kind);
+    }
+}

@@ -61,29 +61,47 @@ pub fn list_images(dir: &Path) -> Result<Vec<InputImage>> {
     Ok(out)
 }
 
-/// An sRGB photo as [1, 3, H, W] in [0, 1]. Gray images are repeated to three channels; EXR
-/// (linear) images are sRGB-encoded and clipped, since the predictors were trained on photos.
-pub fn image_tensor(path: &Path) -> Result<Tensor> {
+/// The encoding a predictor takes its photos in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PhotoEncoding {
+    /// As displayed (sRGB): Marigold's. Linear EXR is sRGB-encoded and clipped.
+    Display,
+    /// Linear light: RGB<->X's. PNG and JPEG are decoded with x^2.2 as its demo loads them;
+    /// EXR is taken as it is, clipped to [0, 1].
+    Linear,
+}
+
+/// A photo as [1, 3, H, W] in [0, 1] in `encoding`. Gray images are repeated to three
+/// channels.
+pub fn image_tensor(path: &Path, encoding: PhotoEncoding) -> Result<Tensor> {
     let map = read_image(path)?;
     let is_exr = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
     let (w, h) = (map.width as i64, map.height as i64);
     let mut data = map.data;
-    if is_exr {
-        tracing::warn!(
-            "{}: linear EXR input, sRGB-encoded and clipped to [0, 1]",
-            path.display()
-        );
-        for v in &mut data {
-            *v = linear_to_srgb(v.clamp(0.0, 1.0));
-        }
-    }
     if let Some(bad) = data.iter().find(|v| !v.is_finite()) {
         return Err(Error::format(
             path,
             format!("holds a non-finite value ({bad})"),
         ));
+    }
+    match (is_exr, encoding) {
+        (true, PhotoEncoding::Display) => {
+            tracing::warn!(
+                "{}: linear EXR input, sRGB-encoded and clipped to [0, 1]",
+                path.display()
+            );
+            for v in &mut data {
+                *v = linear_to_srgb(v.clamp(0.0, 1.0));
+            }
+        }
+        (false, PhotoEncoding::Linear) => {
+            for v in &mut data {
+                *v = v.clamp(0.0, 1.0).powf(2.2);
+            }
+        }
+        _ => {}
     }
     let t = Tensor::from_slice(&data).reshape([h, w, map.channels as i64]);
     let t = if map.channels == 1 {
@@ -162,6 +180,7 @@ pub struct PredictOutput {
 /// index range and tensors [1, 3, H, W].
 fn same_size_batches(
     images: &[InputImage],
+    encoding: PhotoEncoding,
     per_batch: usize,
     mut each: impl FnMut(std::ops::Range<usize>, Vec<Tensor>) -> Result<()>,
 ) -> Result<()> {
@@ -170,13 +189,13 @@ fn same_size_batches(
     while i < images.len() {
         let first = match pending.take() {
             Some(t) => t,
-            None => image_tensor(&images[i].path)?,
+            None => image_tensor(&images[i].path, encoding)?,
         };
         let size = first.size();
         let mut batch = vec![first];
         let mut j = i + 1;
         while j < images.len() && batch.len() < per_batch.max(1) {
-            let next = image_tensor(&images[j].path)?;
+            let next = image_tensor(&images[j].path, encoding)?;
             if next.size() != size {
                 pending = Some(next);
                 break;
@@ -190,7 +209,8 @@ fn same_size_batches(
     Ok(())
 }
 
-fn whole_image_grid(name: &str, image: &Tensor) -> ViewGrid {
+/// The grid of predictions made at the size of `image` [1, 3, H, W].
+pub(crate) fn whole_image_grid(name: &str, image: &Tensor) -> ViewGrid {
     let s = image.size();
     let (h, w) = (s[2], s[3]);
     ViewGrid::whole_image(name.to_string(), w as u32, h as u32, w as usize, h as usize)
@@ -209,7 +229,7 @@ pub fn predict_marigold(
     let per_batch = (opts.batch_size.max(1) / members).max(1);
     let mut views = Vec::with_capacity(images.len());
     let mut maps: [Vec<Map>; 3] = Default::default();
-    same_size_batches(images, per_batch, |range, batch| {
+    same_size_batches(images, PhotoEncoding::Display, per_batch, |range, batch| {
         let size = batch[0].size();
         let (h, w) = (size[2], size[3]);
         let grid = model.grid(h, w, model.resolution(opts))?;
@@ -291,34 +311,39 @@ pub fn predict_rgbx(
     let scheduler = model.scheduler(opts.steps)?;
     let mut views = Vec::with_capacity(images.len());
     let mut maps = AovMaps::default();
-    same_size_batches(images, opts.batch_size, |range, batch| {
-        let s = batch[0].size();
-        let (latent, grid) = model.image_latents(&Tensor::cat(&batch, 0), opts.resolution)?;
-        let shape = [model.latent_channels(), grid.latent.0, grid.latent.1];
-        let noise = range
-            .clone()
-            .map(|k| rgbx_noise(noise, &images[k].name, &shape))
-            .collect::<Result<Vec<_>>>()?;
-        for &aov in &opts.aovs {
-            let start = Tensor::stack(
-                &noise
-                    .iter()
-                    .map(|n| n.get(aov.index() as i64))
-                    .collect::<Vec<_>>(),
-                0,
-            );
-            let x = model.sample(&latent, &start, aov, &scheduler)?;
-            let out = model.finish(&tch::no_grad(|| model.decode(&x, aov)), (s[2], s[3]))?;
-            for b in 0..range.len() {
-                maps.push(aov, to_map(&out.get(b as i64))?);
+    same_size_batches(
+        images,
+        PhotoEncoding::Linear,
+        opts.batch_size,
+        |range, batch| {
+            let s = batch[0].size();
+            let (latent, grid) = model.image_latents(&Tensor::cat(&batch, 0), opts.resolution)?;
+            let shape = [model.latent_channels(), grid.latent.0, grid.latent.1];
+            let noise = range
+                .clone()
+                .map(|k| rgbx_noise(noise, &images[k].name, &shape))
+                .collect::<Result<Vec<_>>>()?;
+            for &aov in &opts.aovs {
+                let start = Tensor::stack(
+                    &noise
+                        .iter()
+                        .map(|n| n.get(aov.index() as i64))
+                        .collect::<Vec<_>>(),
+                    0,
+                );
+                let x = model.sample(&latent, &start, aov, &scheduler)?;
+                let out = model.finish(&tch::no_grad(|| model.decode(&x, aov)), (s[2], s[3]))?;
+                for b in 0..range.len() {
+                    maps.push(aov, to_map(&out.get(b as i64))?);
+                }
             }
-        }
-        for (b, k) in range.enumerate() {
-            views.push(whole_image_grid(&images[k].name, &batch[b]));
-            progress(&images[k].name);
-        }
-        Ok(())
-    })?;
+            for (b, k) in range.enumerate() {
+                views.push(whole_image_grid(&images[k].name, &batch[b]));
+                progress(&images[k].name);
+            }
+            Ok(())
+        },
+    )?;
     Ok(maps.into_output(views, &opts.aovs))
 }
 

@@ -19,6 +19,7 @@ use geoid_models::pipelines::tokenizer::ClipTokenizer;
 use geoid_models::schedulers::{DdimScheduler, TimestepSpacing};
 use tch::{Device, Tensor};
 
+/// The bound at f32: the same kernels run in a different order (measured: <= 3.1e-6).
 const TOL: f64 = 1e-4;
 
 fn oracle() -> HashMap<String, Tensor> {
@@ -117,7 +118,9 @@ fn fifty_step_passes_match_the_reference_for_every_aov() {
         ("b", 0, vec![Aov::Albedo, Aov::Roughness]),
     ] {
         let image = get(&o, &format!("{case}.image"));
-        let (latent, grid) = m.image_latents(image, resolution).unwrap();
+        // The photo is sRGB; RGB<->X takes it decoded with x^2.2.
+        let linear = image.pow_tensor_scalar(2.2);
+        let (latent, grid) = m.image_latents(&linear, resolution).unwrap();
         let err = max_abs(&latent, get(&o, &format!("{case}.image_latent")));
         println!("case {case}: image latent max abs {err:.2e}, grid {grid:?}");
         assert!(err < TOL, "{case} image latent: {err}");

@@ -11,7 +11,7 @@ use anyhow::{bail, Result};
 use geoid_models::device::{check_precision, parse_device, Precision};
 use geoid_models::models::unet::{UNet2DConditionModel, UNetConfig};
 use geoid_models::models::vae::{AutoencoderKL, VaeConfig};
-use geoid_models::predictor::PredictorKind;
+use geoid_models::predictor::{Predictor, PredictorKind};
 use geoid_models::tch::{self, nn::VarStore, Device, Tensor};
 use serde::Serialize;
 
@@ -193,12 +193,6 @@ struct GuidanceRow {
     peak_rss_mb: Option<f64>,
 }
 
-/// The model a guidance benchmark times.
-enum Timed {
-    Marigold(geoid_models::pipelines::marigold::Marigold),
-    RgbX(geoid_models::pipelines::rgbx::RgbX),
-}
-
 /// `geoid bench guidance`: seconds per view of the unguided and the guided pass of the full-size
 /// architecture (Marigold, or one AOV pass of RGB<->X) with random weights.
 pub fn guidance(a: GuidanceBench) -> Result<()> {
@@ -216,12 +210,13 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
     let kind = a.model.kind();
     let steps = a.steps.unwrap_or(kind.paper_steps());
     let model = match kind {
-        PredictorKind::Marigold => Timed::Marigold(Marigold::random(device, precision)?),
-        PredictorKind::RgbX => Timed::RgbX(RgbX::random(device, precision)?),
+        PredictorKind::Marigold => Predictor::Marigold(Marigold::random(device, precision)?),
+        PredictorKind::RgbX => Predictor::RgbX(RgbX::random(device, precision)?),
     };
+    // Marigold's joint pass is pulled by all three modalities, RGB<->X's albedo pass by albedo.
     let (scheduler, channels, targets_channels): (_, i64, &[i64]) = match &model {
-        Timed::Marigold(m) => (m.scheduler(steps)?, 8, &[3, 1, 1]),
-        Timed::RgbX(m) => (m.scheduler(steps)?, 4, &[3]),
+        Predictor::Marigold(m) => (m.scheduler(steps)?, m.prediction_channels(), &[3, 1, 1]),
+        Predictor::RgbX(m) => (m.scheduler(steps)?, m.latent_channels(), &[3]),
     };
     let cfg = GuidanceConfig {
         grad_through_unet: a.grad_through_unet,
@@ -243,7 +238,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
             .collect::<Vec<_>>()];
         let x_t = noise.to_device(device);
         let (u, g) = match &model {
-            Timed::Marigold(m) => {
+            Predictor::Marigold(m) => {
                 let opts = MarigoldOptions {
                     steps: Some(steps),
                     processing_resolution: Some(a.size),
@@ -266,7 +261,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
                 sync(device);
                 (u, t.elapsed().as_secs_f64())
             }
-            Timed::RgbX(m) => {
+            Predictor::RgbX(m) => {
                 let t = Instant::now();
                 let (image_latent, _) = m.image_latents(&image, a.size)?;
                 let x = m.sample(&image_latent, &x_t, Aov::Albedo, &scheduler)?;
@@ -380,7 +375,7 @@ pub fn vggt(a: VggtBench) -> Result<()> {
     let vs = VarStore::new(device);
     let model = Vggt::new(vs.root(), &VggtConfig::vggt_1b())?;
     if precision != Precision::F32 {
-        geoid_models::pipelines::vggt::autocast_weights(&vs, precision.kind());
+        model.autocast(precision.kind());
     }
     let _guard = tch::no_grad_guard();
     let mut rows = Vec::new();

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use geoid_core::geometry::{self, Geometry};
-use geoid_models::device::{check_precision, parse_device, Precision};
+use geoid_models::device::{check_precision, parse_device, vggt_default_precision, Precision};
 use geoid_models::models::vggt::VggtConfig;
 use geoid_models::pipelines::vggt::{preprocess, weights_file, Mode, VggtGeometry, VGGT_1B, WIDTH};
 use geoid_models::predict::{list_images, InputImage};
@@ -39,7 +39,8 @@ pub struct VggtArgs {
     pub width: i64,
     /// VGGT's precision: f32, or bf16 / f16 on a GPU, run as the reference's autocast (the
     /// aggregator's linear layers and attention in low precision, norms, residuals and the
-    /// heads in f32). auto: bf16 on a GPU, f32 on the CPU.
+    /// heads in f32). auto: as the reference picks it, bf16 on GPUs of compute capability 8 and
+    /// up, f16 below, f32 on the CPU.
     #[arg(long, default_value = "auto")]
     pub vggt_precision: String,
 }
@@ -56,8 +57,7 @@ impl VggtArgs {
     /// The precision VGGT runs at on `device`.
     pub fn precision(&self, device: Device) -> Result<Precision> {
         let p = match self.vggt_precision.as_str() {
-            "auto" if device == Device::Cpu => Precision::F32,
-            "auto" => Precision::Bf16,
+            "auto" => vggt_default_precision(device),
             other => Precision::parse(other)?,
         };
         check_precision(device, p)?;

@@ -115,8 +115,16 @@ impl ModelArgs {
         self.weights.as_deref().unwrap_or(self.kind().hub_id())
     }
 
+    /// The steps and resolution of the paper's runs of this predictor, unless overridden.
+    pub fn paper_steps_and_resolution(&self) -> (usize, i64) {
+        (
+            self.steps.unwrap_or(self.kind().paper_steps()),
+            self.resolution.unwrap_or(PAPER_RESOLUTION),
+        )
+    }
+
     /// The run options; `paper` takes the paper's steps and resolution as defaults (guide and
-    /// run) instead of the model's own.
+    /// run) instead of the model's own, and then needs a modality the consensus has.
     pub fn options(
         &self,
         paper: bool,
@@ -131,22 +139,31 @@ impl ModelArgs {
                 bail!("--modalities is RGB<->X's (--model rgbx); Marigold predicts albedo, roughness and metallic together")
             }
         };
+        if paper && !aovs.is_empty() && aovs.iter().all(|a| a.modality().is_none()) {
+            bail!("--modalities {}: guidance needs albedo, roughness or metallic (normal and irradiance have no consensus)", self.modalities.as_deref().unwrap_or(""));
+        }
+        let (steps, resolution) = if paper {
+            let (s, r) = self.paper_steps_and_resolution();
+            (Some(s), Some(r))
+        } else {
+            (self.steps, self.resolution)
+        };
         Ok(PredictorOptions {
-            steps: self.steps.or(paper.then(|| kind.paper_steps())),
-            resolution: self.resolution.or(paper.then_some(PAPER_RESOLUTION)),
+            steps,
+            resolution,
             ensemble,
             batch_size,
             aovs,
         })
     }
 
-    /// Checks the options, lists the images and loads the model.
+    /// Checks the device options, lists the images and loads the model (callers check
+    /// [`ModelArgs::options`] first, so a mistyped option fails before the slow load).
     pub fn load(&self, images: &Path) -> Result<Loaded> {
         let device = parse_device(&self.device)?;
         let precision = Precision::parse(&self.precision)?;
         check_precision(device, precision)?;
         self.png()?;
-        self.options(false, 1, 1)?;
         let images = list_images(images)?;
         let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
         let noise = match &self.noise {

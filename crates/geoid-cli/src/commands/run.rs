@@ -16,7 +16,6 @@ use geoid_core::rng::SplitMix64;
 use geoid_models::hub;
 use geoid_models::pipelines::vggt::{weights_file, VGGT_1B};
 use geoid_models::predict::{list_images, InputImage};
-use geoid_models::predictor::PAPER_RESOLUTION;
 use serde::Serialize;
 
 use super::consensus::Settings;
@@ -206,8 +205,7 @@ pub fn run(a: Args) -> Result<()> {
     let images = select(list_images(&a.images)?, a.views, a.view_seed)?;
     let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
     let opts = a.model.options(true, 1, 1)?;
-    let steps = opts.steps.unwrap_or(kind.paper_steps());
-    let resolution = opts.resolution.unwrap_or(PAPER_RESOLUTION);
+    let (steps, resolution) = a.model.paper_steps_and_resolution();
     let mut stages = Stages {
         manifest: Manifest::load(&a.out.join("manifest.json"))?,
         out: a.out.clone(),

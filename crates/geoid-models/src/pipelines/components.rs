@@ -52,6 +52,15 @@ pub fn needed_files(components: &[(&str, &str, &str)]) -> Vec<Vec<String>> {
     files
 }
 
+/// The CLIP tokenizer files, as alternatives: the vocabulary and the merges, or the single
+/// `tokenizer.json` that holds both.
+pub fn tokenizer_files() -> Vec<Vec<String>> {
+    ["vocab.json", "merges.txt"]
+        .iter()
+        .map(|f| vec![format!("tokenizer/{f}"), "tokenizer/tokenizer.json".into()])
+        .collect()
+}
+
 fn build<M>(
     dir: &Path,
     stem: &str,

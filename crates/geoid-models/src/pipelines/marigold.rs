@@ -99,10 +99,7 @@ pub fn needed_files() -> Vec<Vec<String>> {
         ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
         ("scheduler", "scheduler_config.json", ""),
     ]);
-    files.push(vec![
-        "tokenizer/vocab.json".into(),
-        "tokenizer/tokenizer.json".into(),
-    ]);
+    files.extend(components::tokenizer_files());
     files
 }
 

@@ -97,7 +97,7 @@ impl NoiseFile {
                 format!(
                     "{label} has shape {dims:?}; the processing grid needs {want:?}{}",
                     if members > 1 {
-                        format!(" per member, [{members}, ...] for the ensemble")
+                        format!(" per slice, [{members}, ...] in all (one per ensemble member, or per RGB<->X modality)")
                     } else {
                         String::new()
                     }

@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+use geoid_core::predictions::Modality;
 use serde::Deserialize;
 use tch::{Device, Kind, Tensor};
 
@@ -79,6 +80,16 @@ impl Aov {
         match self {
             Aov::Roughness | Aov::Metallic => 1,
             _ => 3,
+        }
+    }
+
+    /// The consensus modality it predicts, if any (normal and irradiance have none).
+    pub fn modality(self) -> Option<Modality> {
+        match self {
+            Aov::Albedo => Some(Modality::Albedo),
+            Aov::Roughness => Some(Modality::Roughness),
+            Aov::Metallic => Some(Modality::Metallic),
+            Aov::Normal | Aov::Irradiance => None,
         }
     }
 
@@ -157,12 +168,8 @@ pub fn needed_files() -> Vec<Vec<String>> {
         ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
         ("scheduler", "scheduler_config.json", ""),
     ]);
-    for f in ["vocab.json", "merges.txt"] {
-        files.push(vec![
-            format!("tokenizer/{f}"),
-            "tokenizer/tokenizer.json".into(),
-        ]);
-    }
+    files.extend(components::tokenizer_files());
+    // Its padding token ("!", not CLIP's default) is in the config.
     files.push(vec!["tokenizer/tokenizer_config.json".into()]);
     files
 }
@@ -216,6 +223,13 @@ impl RgbX {
             ));
         }
         let scheduler = scheduler_config(&root.join("scheduler").join("scheduler_config.json"))?;
+        let tokenizer_config = root.join("tokenizer").join("tokenizer_config.json");
+        if !tokenizer_config.is_file() {
+            return Err(Error::format(
+                &tokenizer_config,
+                "missing: RGB<->X pads its prompts with the token it names (\"!\", Stable Diffusion 2's), and CLIP's default would change every embedding; copy it from zheng95z/rgb-to-x",
+            ));
+        }
         let tokenizer = ClipTokenizer::from_dir(&root.join("tokenizer"))?;
         let labelled: Vec<(&str, Vec<i64>)> = Aov::ALL
             .iter()
@@ -303,9 +317,9 @@ impl RgbX {
         })
     }
 
-    /// Image latents [N, 4, h, w] of sRGB photos `images` [N, 3, H, W] in [0, 1]: decoded to
-    /// linear with x^2.2 (as the demo loads LDR photos), resized to the processing grid
-    /// (bilinear, antialiased), brought to [-1, 1], VAE mean x scaling factor.
+    /// Image latents [N, 4, h, w] of linear photos `images` [N, 3, H, W] in [0, 1] (the demo
+    /// decodes LDR photos with x^2.2, see [`crate::predict::PhotoEncoding`]): resized to the
+    /// processing grid (bilinear, antialiased), brought to [-1, 1], VAE mean x scaling factor.
     pub fn image_latents(
         &self,
         images: &Tensor,
@@ -324,10 +338,7 @@ impl RgbX {
             )));
         }
         let grid = self.grid(size[2], size[3], resolution)?;
-        let linear = images
-            .to_device(self.device)
-            .to_kind(Kind::Float)
-            .pow_tensor_scalar(2.2);
+        let linear = images.to_device(self.device).to_kind(Kind::Float);
         let linear = if grid.resized != (size[2], size[3]) {
             resize_antialias(&linear, grid.resized.0, grid.resized.1)?
         } else {

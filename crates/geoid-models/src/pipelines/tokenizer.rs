@@ -1,7 +1,9 @@
 //! The CLIP tokenizer (byte-level BPE with an end-of-word suffix), as transformers'
 //! `CLIPTokenizer` reads a diffusers `tokenizer/` folder: `vocab.json` + `merges.txt`, or the
 //! single `tokenizer.json`, with `tokenizer_config.json` for the padding token and length.
-//! Text conditioning of RGB<->X goes through it, so its ids must be the reference's exactly.
+//! Text conditioning of RGB<->X goes through it, so its ids must be the reference's exactly:
+//! they are for text already in Unicode NFC without control characters (the five prompts are
+//! ASCII), which transformers' normaliser would otherwise clean first.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -34,6 +36,8 @@ pub struct ClipTokenizer {
     pub eos: i64,
     /// Padding id.
     pub pad: i64,
+    /// Id of symbols the vocabulary lacks.
+    pub unk: i64,
     /// Length every encoding is padded or truncated to.
     pub max_length: usize,
 }
@@ -62,44 +66,48 @@ fn token_text(v: &Value) -> Option<&str> {
 }
 
 impl ClipTokenizer {
-    /// Reads the tokenizer in `dir`.
+    /// Reads the tokenizer in `dir`. Without `tokenizer_config.json` the padding and unknown
+    /// tokens are CLIP's defaults (end-of-text), as transformers takes them, with a warning:
+    /// Stable Diffusion 2's tokenizers pad with "!" instead.
     pub fn from_dir(dir: &Path) -> Result<Self> {
-        let (vocab, merges) = if dir.join("vocab.json").is_file() {
-            read_vocab_and_merges(dir)?
+        let vocab_path = dir.join("vocab.json");
+        let (source, (vocab, merges)) = if vocab_path.is_file() {
+            (vocab_path, read_vocab_and_merges(dir)?)
         } else {
-            read_tokenizer_json(&dir.join("tokenizer.json"))?
+            let json = dir.join("tokenizer.json");
+            let read = read_tokenizer_json(&json)?;
+            (json, read)
         };
         let config_path = dir.join("tokenizer_config.json");
         let config: Value = if config_path.is_file() {
             crate::config::read_json(&config_path)?
         } else {
+            tracing::warn!(
+                "{}: missing; padding with {EOS}, CLIP's default",
+                config_path.display()
+            );
             Value::Null
-        };
-        let source = || {
-            if dir.join("vocab.json").is_file() {
-                dir.join("vocab.json")
-            } else {
-                dir.join("tokenizer.json")
-            }
         };
         let id = |tok: &str, what: &str| -> Result<i64> {
             vocab.get(tok).copied().ok_or_else(|| {
                 Error::format(
-                    &source(),
+                    &source,
                     format!("the tokenizer has no {what} token '{tok}': not a CLIP tokenizer"),
                 )
             })
         };
         let pad_text = token_text(&config["pad_token"]).unwrap_or(EOS).to_string();
         let unk_text = token_text(&config["unk_token"]).unwrap_or(EOS).to_string();
-        let mut specials = vec![(BOS.to_string(), id(BOS, "begin-of-text")?)];
-        for (text, what) in [
-            (EOS, "end-of-text"),
-            (&pad_text, "padding"),
-            (&unk_text, "unknown"),
-        ] {
+        let (bos, eos, pad, unk) = (
+            id(BOS, "begin-of-text")?,
+            id(EOS, "end-of-text")?,
+            id(&pad_text, "padding")?,
+            id(&unk_text, "unknown")?,
+        );
+        let mut specials: Vec<(String, i64)> = Vec::new();
+        for (text, id) in [(BOS, bos), (EOS, eos), (&pad_text, pad), (&unk_text, unk)] {
             if !specials.iter().any(|(s, _)| s == text) {
-                specials.push((text.to_string(), id(text, what)?));
+                specials.push((text.to_string(), id));
             }
         }
         let max_length = config["model_max_length"]
@@ -112,9 +120,10 @@ impl ClipTokenizer {
             .map(|(rank, pair)| (pair, rank))
             .collect();
         Ok(Self {
-            bos: id(BOS, "begin-of-text")?,
-            eos: id(EOS, "end-of-text")?,
-            pad: id(&pad_text, "padding")?,
+            bos,
+            eos,
+            pad,
+            unk,
             specials,
             vocab,
             ranks,
@@ -174,7 +183,7 @@ impl ClipTokenizer {
             ids.extend(
                 self.bpe(&symbols)
                     .iter()
-                    .map(|t| self.vocab.get(t).copied().unwrap_or(self.eos)),
+                    .map(|t| self.vocab.get(t).copied().unwrap_or(self.unk)),
             );
         }
     }
@@ -324,7 +333,7 @@ mod tests {
         // The padding token "!" is cut out of the text before the pre-tokenizer (which would
         // keep "a!" apart anyway) and before lower-casing: "<|endoftext|>" stays special.
         assert_eq!(t.encode("a!<|endoftext|>"), [9, 4, 0, 10, 10]);
-        // Unknown symbols ('d') map to the end-of-text id, as CLIP's unk token is.
+        // Unknown symbols ('d') map to the unknown token, CLIP's end-of-text by default.
         assert_eq!(t.encode("d"), [9, 10, 10]);
         // Five words of one token each: truncated to 4 + BOS + EOS = 6.
         assert_eq!(t.encode_padded("a b c a b"), [9, 4, 5, 6, 4, 10]);

@@ -137,7 +137,8 @@ pub fn preprocess(
 /// within its rounding).
 fn photo(path: &Path) -> Result<Map> {
     let (mut map, alpha) = read_image_and_alpha(path)?;
-    if let Some(alpha) = alpha {
+    // PIL's RGBA only: a gray image's alpha is dropped by its convert("RGB").
+    if let (Some(alpha), 3) = (alpha, map.channels) {
         let c = map.channels;
         for (px, a) in map.data.chunks_exact_mut(c).zip(alpha) {
             px.iter_mut()
@@ -191,27 +192,6 @@ pub fn weights_file(spec: &str) -> Result<PathBuf> {
     }
 }
 
-/// What the reference's bf16 (or f16) autocast does, made permanent: the aggregator's linear
-/// and convolution weights are stored in `kind` (half the memory), so those layers and the
-/// attention run in it, while its LayerNorms, LayerScales, tokens and position embedding stay
-/// f32 - and with them the residual stream - and the heads run in f32 as the reference runs
-/// them (autocast disabled).
-pub fn autocast_weights(vs: &VarStore, kind: Kind) {
-    tch::no_grad(|| {
-        for (name, var) in vs.variables() {
-            let mut parts = name.rsplit('.');
-            let (leaf, module) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
-            let low = name.starts_with("aggregator.")
-                && matches!(leaf, "weight" | "bias")
-                && !module.contains("norm");
-            if low {
-                let mut var = var;
-                var.set_data(&var.to_kind(kind));
-            }
-        }
-    });
-}
-
 /// A loaded VGGT.
 pub struct VggtGeometry {
     model: Vggt,
@@ -232,7 +212,7 @@ impl VggtGeometry {
         let model = Vggt::new(vs.root(), config)?;
         weights::load(&vs, file, IGNORED)?;
         if precision != Precision::F32 {
-            autocast_weights(&vs, precision.kind());
+            model.autocast(precision.kind());
         }
         vs.freeze();
         Ok(Self {
@@ -322,39 +302,10 @@ fn check_memory(device: Device, images: &Tensor, cfg: &VggtConfig) -> Result<()>
     Ok(())
 }
 
-/// The free memory of CUDA device `index` (as this process numbers it) by `nvidia-smi`.
+/// The free memory of CUDA device `index` by `nvidia-smi` (a `nounits` query is in MiB).
 fn gpu_free_bytes(index: usize) -> Option<u64> {
-    let visible = std::env::var("CUDA_VISIBLE_DEVICES").ok();
-    let id = nvidia_smi_id(index, visible.as_deref())?;
-    let out = std::process::Command::new("nvidia-smi")
-        .args([
-            "--query-gpu=memory.free",
-            "--format=csv,noheader,nounits",
-            &format!("--id={id}"),
-        ])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())?;
-    parse_mib(&String::from_utf8_lossy(&out.stdout))
-}
-
-/// The `nvidia-smi --id` of the process's CUDA device `index`: the index itself, or the
-/// index-th entry of CUDA_VISIBLE_DEVICES (an index or a UUID) when that is set.
-fn nvidia_smi_id(index: usize, visible: Option<&str>) -> Option<String> {
-    match visible {
-        None => Some(index.to_string()),
-        Some(list) => list
-            .split(',')
-            .map(str::trim)
-            .filter(|s| !s.is_empty())
-            .nth(index)
-            .map(str::to_string),
-    }
-}
-
-/// The first line of a `nounits` memory query, in MiB, as bytes.
-fn parse_mib(text: &str) -> Option<u64> {
-    Some(text.lines().next()?.trim().parse::<u64>().ok()? * 1024 * 1024)
+    let mib = crate::device::nvidia_smi(index, "memory.free")?;
+    Some(mib.parse::<u64>().ok()? * 1024 * 1024)
 }
 
 fn mem_available() -> Option<u64> {
@@ -375,19 +326,6 @@ mod tests {
         assert_eq!(resized_size(784, 1036, Mode::Crop, 518, 14), (518, 686));
         // Already the right size: untouched.
         assert_eq!(resized_size(518, 392, Mode::Crop, 518, 14), (518, 392));
-    }
-
-    #[test]
-    fn gpu_memory_is_asked_of_the_device_this_process_sees() {
-        assert_eq!(nvidia_smi_id(1, None).as_deref(), Some("1"));
-        assert_eq!(nvidia_smi_id(1, Some("3, 5")).as_deref(), Some("5"));
-        assert_eq!(
-            nvidia_smi_id(0, Some("GPU-8f2a")).as_deref(),
-            Some("GPU-8f2a")
-        );
-        assert_eq!(nvidia_smi_id(2, Some("3,5")), None);
-        assert_eq!(parse_mib("80000\n"), Some(80000 * 1024 * 1024));
-        assert_eq!(parse_mib("[N/A]"), None);
     }
 
     #[test]

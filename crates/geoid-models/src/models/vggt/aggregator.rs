@@ -80,6 +80,16 @@ impl Aggregator {
         }
     }
 
+    /// Stores every linear and convolution weight in `kind`, as autocast runs them; norms,
+    /// LayerScales, tokens and the position embedding stay f32, and with them the residual
+    /// stream.
+    pub fn store_linear_in(&self, kind: Kind) {
+        self.patch_embed.store_linear_in(kind);
+        for b in self.frame_blocks.iter().chain(&self.global_blocks) {
+            b.store_linear_in(kind);
+        }
+    }
+
     /// Runs on `images` [S, 3, H, W] in [0, 1], keeping the layers in `keep`.
     pub fn forward(&self, images: &Tensor, keep: &[usize]) -> Result<AggregatorOutput> {
         let (s, _, h, w) = images.size4()?;

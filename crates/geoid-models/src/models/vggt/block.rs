@@ -5,7 +5,7 @@
 use tch::{nn, nn::Module, Kind, Tensor};
 
 use super::rope::RopeTables;
-use crate::nn::{layer_norm, linear};
+use crate::nn::{layer_norm, linear, linear_in};
 
 /// A linear layer on `x` in the layer's own precision. With the weights in bf16 or f16 this
 /// is what autocast does to a linear: inputs cast down, output in the low precision.
@@ -56,6 +56,11 @@ impl Attention {
             proj: linear(&vs / "proj", c.dim, c.dim, true),
             heads: c.num_heads,
         }
+    }
+
+    fn store_linear_in(&self, kind: Kind) {
+        linear_in(&self.qkv, kind);
+        linear_in(&self.proj, kind);
     }
 
     /// x [B, N, C]; `rope` holds the cos/sin of the N tokens' positions.
@@ -120,6 +125,14 @@ impl Block {
             fc2: linear(&vs / "mlp" / "fc2", hidden, c.dim, true),
             ls2: gamma("ls2"),
         }
+    }
+
+    /// Stores the linear layers' weights in `kind` (autocast's low precision); the norms and
+    /// LayerScales keep theirs.
+    pub fn store_linear_in(&self, kind: Kind) {
+        self.attn.store_linear_in(kind);
+        linear_in(&self.fc1, kind);
+        linear_in(&self.fc2, kind);
     }
 
     /// x [B, N, C] -> [B, N, C]. The additions promote to the wider type, so with low-precision

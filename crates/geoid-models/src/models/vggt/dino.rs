@@ -8,7 +8,7 @@ use tch::{nn, nn::Module, Kind, Tensor};
 use super::block::{Block, BlockConfig};
 use super::DinoConfig;
 use crate::error::Result;
-use crate::nn::layer_norm;
+use crate::nn::{layer_norm, store_in};
 
 /// `DinoVisionTransformer` (no head; `mask_token` is carried for the state dict only).
 #[derive(Debug)]
@@ -103,6 +103,15 @@ impl DinoV2 {
         Ok(Tensor::cat(&[class, patch], 1).to_kind(kind))
     }
 
+    /// Stores the patch convolution's and the blocks' linear weights in `kind`.
+    pub fn store_linear_in(&self, kind: Kind) {
+        store_in(&self.proj.ws, kind);
+        if let Some(b) = &self.proj.bs {
+            store_in(b, kind);
+        }
+        self.blocks.iter().for_each(|b| b.store_linear_in(kind));
+    }
+
     /// Normed patch tokens [B, hp * wp, C] of normalised images [B, 3, H, W].
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, _, h, w) = x.size4()?;
@@ -129,7 +138,7 @@ impl DinoV2 {
         for blk in &self.blocks {
             tokens = blk.forward(&tokens, None);
         }
-        let normed = self.norm.forward(&tokens.to_kind(Kind::Float));
+        let normed = self.norm.forward(&tokens);
         let skip = 1 + self.register_tokens.as_ref().map_or(0, |r| r.size()[1]);
         let n = normed.size()[1];
         Ok(normed.narrow(1, skip, n - skip))

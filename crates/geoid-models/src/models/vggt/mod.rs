@@ -300,6 +300,15 @@ pub struct Vggt {
 }
 
 impl Vggt {
+    /// What the reference's bf16 (or f16) autocast does, made permanent: the aggregator's linear
+    /// and convolution weights are stored in `kind` (half the memory), so those layers and the
+    /// attention run in it, while its LayerNorms, LayerScales, tokens and position embedding -
+    /// and with them the residual stream - stay f32, and the heads run in f32 as the reference
+    /// runs them (autocast disabled).
+    pub fn autocast(&self, kind: Kind) {
+        self.aggregator.store_linear_in(kind);
+    }
+
     /// Adds every parameter under `vs` (the checkpoint's root: `aggregator.*`, `camera_head.*`,
     /// `depth_head.*`, `point_head.*`).
     pub fn new(vs: nn::Path, cfg: &VggtConfig) -> Result<Self> {
