@@ -10,8 +10,8 @@
 #                                        # phase 2 and the evaluation on those
 #   bash scripts/main-job.sh             # offline: a 16-view synthetic scene with known answers
 #                                        # through consensus and evaluation, then `geoid run` on its
-#                                        # photos with the tiny random test models (a check of the
-#                                        # plumbing, not of the models' quality)
+#                                        # photos with the tiny random test models, Marigold and
+#                                        # RGB<->X (a check of the plumbing, not of their quality)
 #
 # Installs libtorch (PyPI torch==2.11.0) into a venv outside the repo when missing. Outputs go
 # to OUT (default out/main-job).
@@ -45,7 +45,11 @@ if [ -z "$arg" ]; then
   rm -rf "$out/tiny-model" && cp -r "$tiny" "$out/tiny-model"
   "$geoid" run "$scene/images" --out "$out/run" --geometry "$scene/geometry.safetensors" \
     --weights "$out/tiny-model" --resolution 64 --steps 4 --lr 0.5 --device cpu
-  echo "outputs in $out: consensus.safetensors, consensus.json, eval.json (synthetic scene); run/ (geoid run, tiny test models)"
+  tiny_rgbx=crates/geoid-models/tests/fixtures/rgbx-tiny/model
+  rm -rf "$out/tiny-rgbx" && cp -r "$tiny_rgbx" "$out/tiny-rgbx"
+  "$geoid" run "$scene/images" --out "$out/run-rgbx" --geometry "$scene/geometry.safetensors" \
+    --model rgbx --weights "$out/tiny-rgbx" --resolution 64 --steps 4 --lr 0.5 --device cpu
+  echo "outputs in $out: consensus.safetensors, consensus.json, eval.json (synthetic scene); run/ and run-rgbx/ (geoid run with the tiny test Marigold and RGB<->X models)"
 elif [ -e "$arg/geometry.safetensors" ] || [ -e "$arg/predictions.npz" ]; then
   scene_job "$arg"
   echo "outputs in $out: consensus.safetensors, consensus.json (summary), eval.json"
