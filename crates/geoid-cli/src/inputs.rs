@@ -6,9 +6,13 @@ use anyhow::{bail, Context, Result};
 use geoid_core::geometry::{self, Geometry};
 use geoid_core::predictions::{self, Predictions};
 
-/// Reads geometry: `geometry.safetensors`, a VGGT `predictions.npz`, or a COLMAP model folder
-/// (with dense depth maps in `depth_maps`, default `<model>/../stereo/depth_maps`).
+/// Reads geometry: `geometry.safetensors`, a VGGT `predictions.npz`, a COLMAP model folder
+/// (with dense depth maps in `depth_maps`, default `<model>/../stereo/depth_maps`), or a
+/// rendered scene folder (its true geometry: true depth unprojected with the true cameras).
 pub fn read_geometry(path: &Path, depth_maps: Option<&Path>) -> Result<Geometry> {
+    if path.is_dir() && geoid_core::scene::is_scene_dir(path) {
+        return Ok(geoid_core::scene::read(path)?.geometry());
+    }
     if path.is_dir() {
         let depth = match depth_maps {
             Some(d) => d.to_path_buf(),

@@ -5,6 +5,7 @@
 
 mod commands;
 mod inputs;
+mod plot;
 mod progress;
 mod report;
 
@@ -86,6 +87,9 @@ enum Command {
     Export(commands::export::Export),
     /// Write a synthetic scene (geometry, perturbed predictions, true maps) with known answers.
     Synth(commands::synth::Args),
+    /// A rendered scene's true or perturbed geometry as a geometry file, and the simulated
+    /// predictor's maps (a simulation, not a model) as a predictions folder.
+    Scene(commands::scene::Args),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(commands::bench::Bench),
@@ -128,6 +132,7 @@ fn main() -> ExitCode {
         Command::Run(a) => commands::run::run(a),
         Command::Export(e) => commands::export::run(e),
         Command::Synth(a) => commands::synth::run(a),
+        Command::Scene(a) => commands::scene::run(a),
         Command::Bench(b) => commands::bench::run(b),
     };
     match result {

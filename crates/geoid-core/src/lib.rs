@@ -15,6 +15,7 @@ pub mod io;
 pub mod map;
 pub mod predictions;
 pub mod rng;
+pub mod scene;
 pub mod synthetic;
 
 pub use error::{Error, Result};

@@ -19,6 +19,9 @@ pub enum Bench {
     /// on synthetic scenes of 518x392 geometry and 512-wide predictions, each run in a fresh
     /// `geoid consensus` process so that peak memory is per run.
     Consensus(ConsensusBench),
+    /// Held-out MAD vs view count on a rendered scene (true and perturbed geometry), with the
+    /// consensus values written at their targets and their error against the true maps.
+    Consistency(Box<super::bench_consistency::ConsistencyBench>),
     /// Seconds per UNet call and per VAE decode of the full-size SD2 configuration (random
     /// weights, no checkpoint needed); `scripts/bench-diffusion.sh` puts diffusers next to it.
     Diffusion(super::bench_models::DiffusionBench),
@@ -85,6 +88,7 @@ pub(super) fn median(mut v: Vec<f64>) -> f64 {
 pub fn run(b: Bench) -> Result<()> {
     match b {
         Bench::Consensus(a) => consensus(a),
+        Bench::Consistency(a) => super::bench_consistency::run(*a),
         Bench::Diffusion(a) => super::bench_models::run(a),
         Bench::Guidance(a) => super::bench_models::guidance(a),
         Bench::Vggt(a) => super::bench_models::vggt(a),

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_consistency;
 pub mod bench_models;
 pub mod consensus;
 pub mod eval;
@@ -9,4 +10,5 @@ pub mod geometry;
 pub mod guide;
 pub mod predict;
 pub mod run;
+pub mod scene;
 pub mod synth;

@@ -11,8 +11,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::consensus::robust::mad;
+use crate::consensus::visibility::DepthView;
 use crate::consensus::{on_grid, Consensus};
 use crate::error::{Error, Result};
+use crate::grid::ViewGrid;
 use crate::predictions::{Modality, Predictions};
 
 /// Which voxels to score.
@@ -66,6 +68,22 @@ pub struct ConsistencyReport {
     pub modalities: BTreeMap<String, ModalityScore>,
 }
 
+/// Where a world point visible in `view` (eq. 2) lands on a prediction grid `grid` of
+/// `size` (width, height), mapped through the original image; `None` when it is not visible or
+/// falls off that grid (a prediction grid may be a crop: off it, the view has no value there).
+pub fn project_visible(
+    view: &DepthView,
+    grid: &ViewGrid,
+    size: (usize, usize),
+    point: [f64; 3],
+    eps: f64,
+) -> Option<(f64, f64)> {
+    let (u, v) = view.visible(point, eps)?;
+    let (iu, iv) = view.grid.to_image(u, v);
+    let (pu, pv) = grid.from_image(iu, iv);
+    on_grid(size.0, size.1, pu, pv).then_some((pu, pv))
+}
+
 /// Scores `predictions` (already matched to `consensus.views` by name) on the chosen voxels.
 pub fn consistency(
     consensus: &Consensus,
@@ -104,16 +122,16 @@ pub fn consistency(
                 let mut seen = 0;
                 let mut buf = [0f32; 3];
                 for (i, dv) in views.iter().enumerate() {
-                    let Some((u, vv)) = dv.visible(centre, eps) else {
+                    let first = &maps[0][i];
+                    let Some((pu, pv)) = project_visible(
+                        dv,
+                        &predictions.views[i],
+                        (first.width, first.height),
+                        centre,
+                        eps,
+                    ) else {
                         continue;
                     };
-                    let (iu, iv) = dv.grid.to_image(u, vv);
-                    let (pu, pv) = predictions.views[i].from_image(iu, iv);
-                    let first = &maps[0][i];
-                    // A prediction grid may be a crop: off it, the view has no value here.
-                    if !on_grid(first.width, first.height, pu, pv) {
-                        continue;
-                    }
                     seen += 1;
                     for (k, m) in maps.iter().enumerate() {
                         m[i].bilinear(pu, pv, &mut buf);

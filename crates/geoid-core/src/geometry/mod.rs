@@ -7,6 +7,7 @@ pub mod colmap;
 pub mod export;
 pub mod file;
 pub mod npz;
+pub mod perturb;
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};

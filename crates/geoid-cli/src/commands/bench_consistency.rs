@@ -1,0 +1,450 @@
+//! `geoid bench consistency`: the shape of the paper's Table 1 on a rendered scene, where the
+//! truth is known. For each view count V and k seeded subsets of V views, on the true and on a
+//! perturbed geometry: the held-out MAD of the input predictions, of the predictions with the
+//! consensus values written at their targets (what a guided pass that met every target would
+//! give), of optional guided predictions, and the error of the consensus values against the
+//! true maps.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use geoid_core::consensus::{self, Consensus};
+use geoid_core::evaluation::consistency::{consistency, ConsistencyReport, VoxelSet};
+use geoid_core::evaluation::truth::{consensus_error, with_targets, ErrorScore};
+use geoid_core::geometry::perturb::Perturbation;
+use geoid_core::geometry::Geometry;
+use geoid_core::predictions::{Modality, Predictions};
+use geoid_core::rng::{mix64, SplitMix64};
+use geoid_core::scene::simulated::SimulatedConfig;
+use geoid_core::scene::{self, select_predictions, Scene};
+use serde::Serialize;
+
+use crate::inputs::{read_predictions, write_json};
+use crate::plot::{Figure, Panel, Series};
+use crate::progress::bar;
+
+/// Options of `geoid bench consistency`.
+#[derive(clap::Args)]
+pub struct ConsistencyBench {
+    /// A rendered scene folder (scripts/scenes/render_scenes.py).
+    #[arg(long, value_name = "DIR")]
+    pub scene: PathBuf,
+    /// View counts V.
+    #[arg(long, value_delimiter = ',', default_value = "4,8,16,32")]
+    pub views: Vec<usize>,
+    /// Seeded subsets of V views per count (one when V is all views: every subset is the same).
+    #[arg(long, default_value_t = 5)]
+    pub subsets: usize,
+    /// Seed of the subsets.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Initial predictions of a real predictor (a predictions folder or file over the scene's
+    /// views); default: the simulated predictor.
+    #[arg(long, value_name = "DIR|FILE")]
+    pub predictions: Option<PathBuf>,
+    /// Guided predictions of the same predictor, scored on the consensus of --predictions
+    /// (they should come from the targets of that consensus for the same views).
+    #[arg(long, value_name = "DIR|FILE", requires = "predictions")]
+    pub guided: Option<PathBuf>,
+    /// Writes `consistency.md`, `.json`, `.png` and `.svg` here.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub simulated: SimulatedArgs,
+    #[command(flatten)]
+    pub perturb: PerturbArgs,
+    #[command(flatten)]
+    pub settings: super::consensus::Settings,
+}
+
+/// Knobs of the simulated predictor (a simulation, not a model; see README).
+#[derive(clap::Args, Clone)]
+pub struct SimulatedArgs {
+    /// Seed of the simulated predictor.
+    #[arg(long, default_value_t = 0)]
+    pub sim_seed: u64,
+    /// Std of the log per-view albedo gain.
+    #[arg(long, default_value_t = SimulatedConfig::default().gain_spread)]
+    pub sim_gain: f64,
+    /// Std of the log per-view, per-channel colour cast.
+    #[arg(long, default_value_t = SimulatedConfig::default().cast_spread)]
+    pub sim_cast: f64,
+    /// Exponent of the rendered shading leaking into albedo.
+    #[arg(long, default_value_t = SimulatedConfig::default().shading_leak)]
+    pub sim_shading_leak: f64,
+    /// Share by which a full highlight lowers roughness.
+    #[arg(long, default_value_t = SimulatedConfig::default().highlight_leak)]
+    pub sim_highlight_leak: f64,
+    /// Std of the per-view roughness offset.
+    #[arg(long, default_value_t = SimulatedConfig::default().roughness_offset)]
+    pub sim_roughness_offset: f64,
+    /// Probability that a metallic block is flipped.
+    #[arg(long, default_value_t = SimulatedConfig::default().metal_flip)]
+    pub sim_metal_flip: f64,
+    /// Metallic flip block side, pixels.
+    #[arg(long, default_value_t = SimulatedConfig::default().flip_block)]
+    pub sim_flip_block: usize,
+    /// Std of the per-pixel noise.
+    #[arg(long, default_value_t = SimulatedConfig::default().noise)]
+    pub sim_noise: f64,
+}
+
+impl SimulatedArgs {
+    /// The core configuration.
+    pub fn config(&self) -> SimulatedConfig {
+        SimulatedConfig {
+            seed: self.sim_seed,
+            gain_spread: self.sim_gain,
+            cast_spread: self.sim_cast,
+            shading_leak: self.sim_shading_leak,
+            highlight_leak: self.sim_highlight_leak,
+            roughness_offset: self.sim_roughness_offset,
+            metal_flip: self.sim_metal_flip,
+            flip_block: self.sim_flip_block,
+            noise: self.sim_noise,
+        }
+    }
+}
+
+/// Knobs of the geometry perturbation.
+#[derive(clap::Args, Clone)]
+pub struct PerturbArgs {
+    /// Seed of the perturbation.
+    #[arg(long, default_value_t = 0)]
+    pub perturb_seed: u64,
+    /// Std of the per-pixel relative depth error.
+    #[arg(long, default_value_t = Perturbation::default().depth_noise)]
+    pub depth_noise: f64,
+    /// Std of the per-view relative depth scale error.
+    #[arg(long, default_value_t = Perturbation::default().depth_scale)]
+    pub depth_scale: f64,
+    /// Std of the camera rotation error, degrees.
+    #[arg(long, default_value_t = Perturbation::default().rotation_deg)]
+    pub rotation_deg: f64,
+    /// Std of the camera translation error per axis, share of the view's median depth.
+    #[arg(long, default_value_t = Perturbation::default().translation)]
+    pub translation: f64,
+    /// Share of flying-pixel outliers.
+    #[arg(long, default_value_t = Perturbation::default().outliers)]
+    pub outliers: f64,
+    /// Std of the log-confidence noise.
+    #[arg(long, default_value_t = Perturbation::default().confidence_noise)]
+    pub confidence_noise: f64,
+}
+
+impl PerturbArgs {
+    /// The core configuration.
+    pub fn config(&self) -> Perturbation {
+        Perturbation {
+            seed: self.perturb_seed,
+            depth_noise: self.depth_noise,
+            depth_scale: self.depth_scale,
+            rotation_deg: self.rotation_deg,
+            translation: self.translation,
+            outliers: self.outliers,
+            confidence_noise: self.confidence_noise,
+        }
+    }
+}
+
+/// Scores of one subset.
+#[derive(Serialize)]
+struct SubsetResult {
+    views: Vec<String>,
+    voxels: usize,
+    input: ConsistencyReport,
+    written: ConsistencyReport,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    guided: Option<ConsistencyReport>,
+    consensus_error: BTreeMap<String, ErrorScore>,
+}
+
+/// Mean and std over subsets.
+#[derive(Clone, Copy, Default, Serialize)]
+struct Stat {
+    mean: f64,
+    std: f64,
+}
+
+fn stat(v: &[f64]) -> Stat {
+    if v.is_empty() {
+        return Stat {
+            mean: f64::NAN,
+            std: f64::NAN,
+        };
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    Stat {
+        mean,
+        std: var.sqrt(),
+    }
+}
+
+/// One table row: a geometry, a view count, a modality.
+#[derive(Serialize)]
+struct Row {
+    geometry: &'static str,
+    views: usize,
+    subsets: usize,
+    modality: &'static str,
+    input_mad: Stat,
+    written_mad: Stat,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    guided_mad: Option<Stat>,
+    consensus_error: Stat,
+}
+
+#[derive(Serialize)]
+struct Report {
+    scene: String,
+    predictor: String,
+    simulated: Option<SimulatedConfig>,
+    perturbation: Perturbation,
+    consensus: consensus::ConsensusConfig,
+    rows: Vec<Row>,
+    runs: BTreeMap<String, Vec<SubsetResult>>,
+}
+
+/// The seeded subsets of `v` of `total` views.
+fn subsets(total: usize, v: usize, k: usize, seed: u64) -> Vec<Vec<usize>> {
+    if v >= total {
+        return vec![(0..total).collect()];
+    }
+    (0..k)
+        .map(|j| SplitMix64::new(mix64(seed ^ ((v as u64) << 16) ^ j as u64)).choose(total, v))
+        .collect()
+}
+
+/// Predictions from a file or folder, matched to the scene's views.
+fn read_over(scene: &Scene, path: &Path) -> Result<Predictions> {
+    Ok(read_predictions(path)?.matched_to(&scene.views, path)?)
+}
+
+/// Runs the benchmark.
+pub fn run(a: ConsistencyBench) -> Result<()> {
+    if a.views.is_empty() || a.subsets == 0 {
+        bail!("--views and --subsets must not be empty");
+    }
+    let scene = scene::read(&a.scene)?;
+    let total = scene.num_views();
+    if let Some(&v) = a.views.iter().find(|&&v| v < 2 || v > total) {
+        bail!(
+            "--views {v}: the scene {} has {total} views and the consensus needs at least 2",
+            a.scene.display()
+        );
+    }
+    let sim = a.simulated.config();
+    let (input, predictor) = match &a.predictions {
+        Some(p) => (read_over(&scene, p)?, p.display().to_string()),
+        None => (
+            sim.predict(&scene)?,
+            "simulated predictor (not a model)".to_string(),
+        ),
+    };
+    let guided = a
+        .guided
+        .as_deref()
+        .map(|p| read_over(&scene, p))
+        .transpose()?;
+    let perturbation = a.perturb.config();
+    let config = a.settings.config();
+    let true_geo = scene.geometry();
+    let perturbed = perturbation.apply(&true_geo)?;
+    let geometries: [(&'static str, &Geometry); 2] =
+        [("true", &true_geo), ("perturbed", &perturbed)];
+    let plan: Vec<(usize, Vec<Vec<usize>>)> = a
+        .views
+        .iter()
+        .map(|&v| (v, subsets(total, v, a.subsets, a.seed)))
+        .collect();
+    let jobs: usize = plan.iter().map(|(_, s)| s.len()).sum::<usize>() * 2;
+    let pb = bar(jobs as u64, "bench consistency");
+    let mut rows = Vec::new();
+    let mut runs = BTreeMap::new();
+    for (geo_name, geo) in geometries {
+        for (v, sets) in &plan {
+            let mut results = Vec::new();
+            for idx in sets {
+                let preds = select_predictions(&input, idx);
+                let c = consensus::run(geo.select(idx), &preds, &config).with_context(|| {
+                    format!("consensus of {v} views on the {geo_name} geometry")
+                })?;
+                results.push(score(&c, &preds, guided.as_ref(), &scene, idx)?);
+                pb.inc(1);
+            }
+            for m in Modality::ALL {
+                let name = m.name();
+                let col = |f: &dyn Fn(&SubsetResult) -> Option<f64>| {
+                    stat(&results.iter().filter_map(f).collect::<Vec<_>>())
+                };
+                let mad = |r: &ConsistencyReport| r.modalities.get(name).map(|s| s.mad);
+                rows.push(Row {
+                    geometry: geo_name,
+                    views: *v,
+                    subsets: results.len(),
+                    modality: name,
+                    input_mad: col(&|r| mad(&r.input)),
+                    written_mad: col(&|r| mad(&r.written)),
+                    guided_mad: guided
+                        .as_ref()
+                        .map(|_| col(&|r| r.guided.as_ref().and_then(mad))),
+                    consensus_error: col(&|r| r.consensus_error.get(name).map(|e| e.mean)),
+                });
+            }
+            runs.insert(format!("{geo_name}/{v}"), results);
+        }
+    }
+    pb.finish_and_clear();
+    let report = Report {
+        scene: a.scene.display().to_string(),
+        predictor,
+        simulated: a.predictions.is_none().then_some(sim),
+        perturbation,
+        consensus: config,
+        rows,
+        runs,
+    };
+    let table = markdown(&report);
+    print!("{table}");
+    if let Some(out) = &a.out {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        geoid_core::io::atomic::write_bytes_atomic(&out.join("consistency.md"), table.as_bytes())?;
+        write_json(&out.join("consistency.json"), &report)?;
+        let fig = figure(&report);
+        fig.write_svg(&out.join("consistency.svg"))?;
+        fig.write_png(&out.join("consistency.png"))?;
+        println!("wrote {}/consistency.{{md,json,svg,png}}", out.display());
+    }
+    Ok(())
+}
+
+fn score(
+    c: &Consensus,
+    preds: &Predictions,
+    guided: Option<&Predictions>,
+    scene: &Scene,
+    idx: &[usize],
+) -> Result<SubsetResult> {
+    let truth = select_predictions(&scene.truth, idx);
+    Ok(SubsetResult {
+        views: idx.iter().map(|&i| scene.views[i].name.clone()).collect(),
+        voxels: c.len(),
+        input: consistency(c, preds, VoxelSet::Heldout)?,
+        written: consistency(c, &with_targets(c, preds)?, VoxelSet::Heldout)?,
+        guided: guided
+            .map(|g| consistency(c, &select_predictions(g, idx), VoxelSet::Heldout))
+            .transpose()?,
+        consensus_error: consensus_error(c, &truth)?,
+    })
+}
+
+fn markdown(r: &Report) -> String {
+    let guided = r.rows.iter().any(|row| row.guided_mad.is_some());
+    let mut s = format!(
+        "Scene `{}`, predictions: {}. Held-out MAD (mean +- std over subsets); consensus error = mean |s_v - truth| over voxels.\n\n",
+        r.scene, r.predictor
+    );
+    s += "| geometry | views | subsets | modality | input MAD | written MAD |";
+    if guided {
+        s += " guided MAD |";
+    }
+    s += " consensus error |\n|---|---:|---:|---|---:|---:|";
+    if guided {
+        s += "---:|";
+    }
+    s += "---:|\n";
+    let f = |x: Stat| format!("{:.4} +- {:.4}", x.mean, x.std);
+    for row in &r.rows {
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} |",
+            row.geometry,
+            row.views,
+            row.subsets,
+            row.modality,
+            f(row.input_mad),
+            f(row.written_mad)
+        );
+        if let Some(g) = row.guided_mad {
+            s += &format!(" {} |", f(g));
+        }
+        s += &format!(" {} |\n", f(row.consensus_error));
+    }
+    s
+}
+
+fn figure(r: &Report) -> Figure {
+    let blue = [0.12, 0.47, 0.71];
+    let orange = [1.0, 0.5, 0.05];
+    let green = [0.17, 0.63, 0.17];
+    let purple = [0.58, 0.4, 0.74];
+    let panels = Modality::ALL
+        .iter()
+        .map(|m| {
+            let mut series = Vec::new();
+            for (geo, dashed) in [("true", false), ("perturbed", true)] {
+                let rows: Vec<&Row> = r
+                    .rows
+                    .iter()
+                    .filter(|row| row.geometry == geo && row.modality == m.name())
+                    .collect();
+                let pts = |f: &dyn Fn(&Row) -> Option<Stat>| {
+                    rows.iter()
+                        .filter_map(|row| f(row).map(|s| (row.views as f64, s.mean, s.std)))
+                        .filter(|p| p.1.is_finite())
+                        .collect::<Vec<_>>()
+                };
+                let mut add = |label: &str, colour, points: Vec<(f64, f64, f64)>| {
+                    if !points.is_empty() {
+                        series.push(Series {
+                            label: format!("{label} ({geo} geometry)"),
+                            colour,
+                            dashed,
+                            points,
+                        });
+                    }
+                };
+                add("input MAD", blue, pts(&|row| Some(row.input_mad)));
+                add("written MAD", orange, pts(&|row| Some(row.written_mad)));
+                add("guided MAD", purple, pts(&|row| row.guided_mad));
+                add(
+                    "consensus error",
+                    green,
+                    pts(&|row| Some(row.consensus_error)),
+                );
+            }
+            Panel {
+                title: m.name().to_string(),
+                series,
+            }
+        })
+        .collect();
+    Figure {
+        panels,
+        x_label: "views".into(),
+        y_label: "MAD / error".into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn subsets_are_seeded_distinct_and_one_when_all_views() {
+        let a = subsets(32, 8, 5, 0);
+        assert_eq!(a.len(), 5);
+        assert!(a.iter().all(|s| s.len() == 8));
+        assert_eq!(a, subsets(32, 8, 5, 0));
+        assert_ne!(a[0], a[1]);
+        assert_eq!(subsets(32, 32, 5, 0), vec![(0..32).collect::<Vec<_>>()]);
+    }
+
+    #[test]
+    fn stat_by_hand() {
+        let s = stat(&[1.0, 3.0]);
+        assert_eq!((s.mean, s.std), (2.0, 1.0));
+    }
+}
