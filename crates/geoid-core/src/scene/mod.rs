@@ -258,11 +258,6 @@ impl Scene {
             self.cameras.clone(),
         )
     }
-
-    /// The index of the view called `name`.
-    pub fn index_of(&self, name: &str) -> Option<usize> {
-        self.views.iter().position(|v| v.name == name)
-    }
 }
 
 /// The views at `indices` of predictions on a scene's views (in that order), for a subset.
