@@ -15,6 +15,9 @@ use tracing_subscriber::EnvFilter;
 
 /// mimalloc keeps freed memory for reuse: phase 2 allocates and frees hundreds of megabytes in
 /// large blocks, which the system allocator maps fresh each time (a page fault per 4 KiB).
+/// Built without its transparent-huge-page advice (`no_thp`): on the 2-core VM every fault on
+/// an advised region zeroed a whole 2 MiB page, and regions purged and reused were zeroed again,
+/// which cost a fifth of phase 2's CPU time.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -65,8 +65,8 @@ impl Tap {
         let uc = u.clamp(0.0, (width - 1) as f64);
         let vc = v.clamp(0.0, (height - 1) as f64);
         // Both are >= 0 here, so truncation is floor (and needs no libm call).
-        let x0 = uc as usize;
-        let y0 = vc as usize;
+        let x0 = to_index(uc);
+        let y0 = to_index(vc);
         let x1 = (x0 + 1).min(width - 1);
         let y1 = (y0 + 1).min(height - 1);
         Tap {
@@ -80,15 +80,21 @@ impl Tap {
     }
 }
 
+/// `x as usize` for an `x` in `[0, 2^53)` (NaN gives 0 either way), through i64: that
+/// conversion is one instruction and a fix-up where the unsigned one takes a dozen, and the
+/// consensus converts coordinates for every visible (voxel, view) pair, hundreds of millions.
+#[inline]
+pub fn to_index(x: f64) -> usize {
+    x as i64 as usize
+}
+
 /// Bilinear read of `channels` interleaved values per pixel at a [`Tap`], into `out`.
 #[inline]
 pub fn read_interleaved(data: &[f32], channels: usize, tap: &Tap, out: &mut [f32]) {
     let c = channels;
-    for (k, o) in out.iter_mut().enumerate().take(c) {
-        let a = data[tap.i00 * c + k];
-        let b = data[tap.i01 * c + k];
-        let d = data[tap.i10 * c + k];
-        let e = data[tap.i11 * c + k];
+    let at = |i: usize| &data[i * c..(i + 1) * c];
+    let (p00, p01, p10, p11) = (at(tap.i00), at(tap.i01), at(tap.i10), at(tap.i11));
+    for ((((o, &a), &b), &d), &e) in out.iter_mut().zip(p00).zip(p01).zip(p10).zip(p11) {
         let top = a + (b - a) * tap.fx;
         let bottom = d + (e - d) * tap.fx;
         *o = top + (bottom - top) * tap.fy;
@@ -101,7 +107,7 @@ pub fn round_to_pixel(width: usize, height: usize, u: f64, v: f64) -> Option<usi
     // round(u) lies in [0, W) exactly when u lies in (-0.5, W - 0.5) (halves go away from zero);
     // there u + 0.5 > 0 and truncating it is the rounding.
     if u > -0.5 && v > -0.5 && u < width as f64 - 0.5 && v < height as f64 - 0.5 {
-        Some((v + 0.5) as usize * width + (u + 0.5) as usize)
+        Some(to_index(v + 0.5) * width + to_index(u + 0.5))
     } else {
         None
     }

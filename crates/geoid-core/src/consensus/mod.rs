@@ -379,7 +379,7 @@ pub fn run_with_progress(
 
     progress("confidence filter");
     let t = Instant::now();
-    let obs = filter_points(&geometry, config, &mut summary)?;
+    let mut obs = filter_points(&geometry, config, &mut summary)?;
     // Only what eq. 2 needs stays; the points and confidences go now.
     let Geometry {
         views: geo_views,
@@ -439,6 +439,8 @@ pub fn run_with_progress(
     progress("voxels");
     let t = Instant::now();
     let vox = voxelize(&obs, voxel_size, config.n_min);
+    // Positions are done with; the consensus below needs the room for its samples.
+    drop(std::mem::take(&mut obs.pos));
     let heldout = split_heldout(&vox.index, config.holdout, config.seed);
     summary.voxels = vox.len();
     summary.voxels_dropped_sparse = vox.dropped_sparse;
@@ -527,10 +529,25 @@ fn filter_points(
         }
         Some(i)
     };
+    // Whether a grid pixel lies on the original image is one test per column and one per row
+    // (the grid map is per axis), so it is decided once per column and row of each view rather
+    // than with two divisions per pixel; 0 lies inside on the other axis of any image.
+    let on_image: Vec<(Vec<bool>, Vec<bool>)> = g
+        .views
+        .iter()
+        .map(|grid| {
+            let cols = (0..w)
+                .map(|x| grid.image_contains(grid.to_image(x as f64, 0.0).0, 0.0))
+                .collect();
+            let rows = (0..g.height)
+                .map(|y| grid.image_contains(0.0, grid.to_image(0.0, y as f64).1))
+                .collect();
+            (cols, rows)
+        })
+        .collect();
     let inside = |view: usize, px: usize| -> bool {
-        let grid = &g.views[view];
-        let (iu, iv) = grid.to_image((px % w) as f64, (px / w) as f64);
-        grid.image_contains(iu, iv)
+        let (cols, rows) = &on_image[view];
+        cols[px % w] && rows[px / w]
     };
     // Pass 1: the candidate confidences (for the quantile) and the drop counts.
     let parts: Vec<(Vec<f32>, usize, usize)> = (0..g.num_views())
@@ -639,9 +656,60 @@ fn nn_queries(views: &[ViewGrid], obs: &Observations, config: &ConsensusConfig) 
 /// weight) pairs, one channel, MAD scratch.
 type Scratch = (Vec<f32>, Vec<f32>, Vec<(f32, f32)>, Vec<f32>, Vec<f32>);
 
+/// The initial prediction at every observation, all modalities' channels interleaved and the
+/// observation's confidence after them, `[N, channels + 1]`, read bilinearly at the observation's pixel mapped from the geometry grid to the
+/// prediction grid through the original image. An observation off a cropped prediction grid has
+/// no prediction: all its channels are NaN, which drops it from every channel's statistics.
+///
+/// Read in observation order (view by view, row by row) rather than voxel by voxel: each view's
+/// maps are then read front to back instead of at random, which at 100+ views is the difference
+/// between streaming and a cache miss per map per observation; the confidence rides along so
+/// that the voxel pass reads one record per member.
+fn sample_observations(
+    geo_views: &[ViewGrid],
+    geo_width: usize,
+    maps: &[&[crate::map::Map]],
+    chans: &[usize],
+    p: &Predictions,
+    obs: &Observations,
+) -> Vec<f32> {
+    let total: usize = chans.iter().sum();
+    let to_pred: Vec<_> = geo_views
+        .iter()
+        .zip(&p.views)
+        .map(|(g, pv)| g.affine_to(pv))
+        .collect();
+    let mut samples = vec![0f32; obs.len() * (total + 1)];
+    samples
+        .par_chunks_mut(total + 1)
+        .enumerate()
+        .with_min_len(4096)
+        .for_each(|(j, record)| {
+            let (out, conf) = record.split_at_mut(total);
+            conf[0] = obs.conf[j];
+            let view = obs.view[j] as usize;
+            let px = obs.pixel[j] as usize;
+            let (u, vv) = to_pred[view].apply((px % geo_width) as f64, (px / geo_width) as f64);
+            let first = &maps[0][view];
+            // A prediction grid may be a crop: what lies off it has no prediction.
+            if !on_grid(first.width, first.height, u, vv) {
+                out.fill(f32::NAN);
+                return;
+            }
+            let tap = Tap::new(first.width, first.height, u, vv);
+            let mut at = 0;
+            for (k, m) in maps.iter().enumerate() {
+                let mut buf = [0f32; 3];
+                m[view].read(&tap, &mut buf);
+                out[at..at + chans[k]].copy_from_slice(&buf[..chans[k]]);
+                at += chans[k];
+            }
+        });
+    samples
+}
+
 /// Eq. 1 for every modality at once: weighted median and scaled MAD per channel over each
-/// voxel's observations, the initial prediction read bilinearly at each observation's pixel
-/// (mapped from the geometry grid to the prediction grid through the original image).
+/// voxel's observations (their samples from [`sample_observations`]).
 fn voxel_consensus(
     geo_views: &[ViewGrid],
     geo_width: usize,
@@ -656,11 +724,7 @@ fn voxel_consensus(
         .collect();
     let chans: Vec<usize> = modalities.iter().map(|m| m.channels()).collect();
     let total: usize = chans.iter().sum();
-    let to_pred: Vec<_> = geo_views
-        .iter()
-        .zip(&p.views)
-        .map(|(g, pv)| g.affine_to(pv))
-        .collect();
+    let samples = sample_observations(geo_views, geo_width, &maps, &chans, p, obs);
     let n = vox.len();
     let mut value = vec![0f32; n * total];
     let mut sigma = vec![0f32; n * total];
@@ -675,29 +739,16 @@ fn voxel_consensus(
                 let nv = vox.n_views[v];
                 vals.clear();
                 weights.clear();
-                let mut buf = [0f32; 3];
                 for &j in members {
-                    let j = j as usize;
-                    let view = obs.view[j] as usize;
-                    let px = obs.pixel[j] as usize;
-                    let (u, vv) =
-                        to_pred[view].apply((px % geo_width) as f64, (px / geo_width) as f64);
-                    let first = &maps[0][view];
-                    // A prediction grid may be a crop: what lies off it has no prediction.
-                    if !on_grid(first.width, first.height, u, vv) {
-                        continue;
-                    }
-                    let tap = Tap::new(first.width, first.height, u, vv);
-                    for (k, m) in maps.iter().enumerate() {
-                        m[view].read(&tap, &mut buf);
-                        vals.extend_from_slice(&buf[..chans[k]]);
-                    }
-                    weights.push(observation_weight(obs.conf[j], nv));
+                    let record = &samples[j as usize * (total + 1)..][..total + 1];
+                    vals.extend_from_slice(&record[..total]);
+                    weights.push(observation_weight(record[total], nv));
                 }
                 for ch in 0..total {
                     pairs.clear();
                     col.clear();
-                    // Non-finite samples (holes in a prediction) are not observations.
+                    // Non-finite samples (holes in a prediction, points off a cropped grid) are
+                    // not observations.
                     for (k, &w) in weights.iter().enumerate() {
                         let y = vals[k * total + ch];
                         if y.is_finite() {
@@ -711,6 +762,7 @@ fn voxel_consensus(
                 }
             },
         );
+    drop(samples);
     let mut out = Vec::with_capacity(modalities.len());
     let mut first = 0;
     for (k, &m) in modalities.iter().enumerate() {
@@ -956,7 +1008,7 @@ fn view_targets(
         }
         crate::map::read_interleaved(stack, ct, &Tap::new(pw, ph, pu, pv), &mut buf);
         // The merge pixel: the one the projection rounds to.
-        let px = (pv + 0.5) as usize * pw + (pu + 0.5) as usize;
+        let px = crate::map::to_index(pv + 0.5) * pw + crate::map::to_index(pu + 0.5);
         let rec = &records[v * r..(v + 1) * r];
         for (k, ot) in out.iter_mut().enumerate() {
             let c = layout.chans[k];

@@ -13,7 +13,7 @@ use crate::consensus::robust::median;
 use crate::consensus::sort::{run_starts, sort_pairs};
 use crate::rng::mix64;
 
-/// Bits per axis of a packed cell key.
+/// Bits per axis of a cell coordinate: at most 2^21 cells per axis.
 const KEY_BITS: u32 = 21;
 const KEY_MAX: i64 = (1 << KEY_BITS) - 1;
 
@@ -25,10 +25,6 @@ struct CellGrid<'a> {
     dims: [i64; 3],
     table: CellTable,
     order: Vec<u32>,
-}
-
-fn pack(c: [i64; 3]) -> u64 {
-    ((c[0] as u64) << (2 * KEY_BITS)) | ((c[1] as u64) << KEY_BITS) | c[2] as u64
 }
 
 impl<'a> CellGrid<'a> {
@@ -47,7 +43,7 @@ impl<'a> CellGrid<'a> {
         let pairs: Vec<(u64, u32)> = points
             .par_iter()
             .enumerate()
-            .map(|(i, p)| (pack(grid.cell_of(p)), i as u32))
+            .map(|(i, p)| (grid.key(grid.cell_of(p)), i as u32))
             .collect();
         let pairs = sort_pairs(pairs);
         let runs = run_starts(&pairs);
@@ -64,8 +60,15 @@ impl<'a> CellGrid<'a> {
         })
     }
 
+    /// The cell's row-major number in the grid: dense (below the cell count, at most 2^63, so
+    /// never [`EMPTY`]), which keeps key and point index packable into one u64 for the sort.
+    /// Only grouping matters here, not the order of the cells.
+    fn key(&self, c: [i64; 3]) -> u64 {
+        ((c[0] * self.dims[1] + c[1]) * self.dims[2] + c[2]) as u64
+    }
+
     fn cell_points(&self, c: [i64; 3]) -> &[u32] {
-        match self.table.get(pack(c)) {
+        match self.table.get(self.key(c)) {
             Some((a, b)) => &self.order[a as usize..b as usize],
             None => &[],
         }
@@ -121,7 +124,7 @@ struct CellTable {
     mask: usize,
 }
 
-/// Packed cell keys use 63 bits, so this value never occurs.
+/// Cell keys lie below 2^63, so this value never occurs.
 const EMPTY: u64 = u64::MAX;
 
 impl CellTable {

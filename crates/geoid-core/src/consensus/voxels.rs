@@ -31,12 +31,12 @@ pub struct Observations {
 impl Observations {
     /// Number of observations.
     pub fn len(&self) -> usize {
-        self.pos.len()
+        self.view.len()
     }
 
     /// Whether there are none.
     pub fn is_empty(&self) -> bool {
-        self.pos.is_empty()
+        self.view.is_empty()
     }
 }
 
@@ -127,6 +127,11 @@ pub fn voxelize(obs: &Observations, size: f64, n_min: usize) -> Voxels {
     let pairs = sort_pairs(pairs);
     let bounds = run_starts(&pairs);
     let groups = bounds.len() - 1;
+    let firsts = view_firsts(&obs.view);
+    let view_of = |i: u32| match &firsts {
+        Some(f) => (f.partition_point(|&s| s <= i) - 1) as u32,
+        None => obs.view[i as usize],
+    };
     let n_views: Vec<u32> = (0..groups)
         .into_par_iter()
         .map_init(Vec::new, |views: &mut Vec<u32>, g| {
@@ -134,7 +139,7 @@ pub fn voxelize(obs: &Observations, size: f64, n_min: usize) -> Voxels {
             views.extend(
                 pairs[bounds[g]..bounds[g + 1]]
                     .iter()
-                    .map(|&(_, i)| obs.view[i as usize]),
+                    .map(|&(_, i)| view_of(i)),
             );
             views.sort_unstable();
             views.dedup();
@@ -166,6 +171,22 @@ pub fn voxelize(obs: &Observations, size: f64, n_min: usize) -> Voxels {
     }
 }
 
+/// The first observation of every view when the observations come view by view (as the
+/// confidence filter emits them), else `None`. A voxel's members are scattered over the whole
+/// observation list; their views then follow from their indices through this short table, which
+/// stays in cache, where each read of `view` would be a cache miss.
+fn view_firsts(view: &[u32]) -> Option<Vec<u32>> {
+    if !view.is_sorted() {
+        return None;
+    }
+    let views = view.last().map_or(0, |&v| v as usize + 1);
+    Some(
+        (0..views as u32)
+            .map(|v| view.partition_point(|&w| w < v) as u32)
+            .collect(),
+    )
+}
+
 /// The held-out flags: the `round(share * N)` voxels with the smallest seeded hash of their
 /// integer index. Keyed by the index, so the split does not depend on view order and is the
 /// same for the same voxel in any run with the same seed and voxel size.
@@ -183,7 +204,11 @@ pub fn split_heldout(index: &[[i32; 3]], share: f64, seed: u64) -> Vec<bool> {
             (mix64(packed ^ salt), v as u32)
         })
         .collect();
-    ranked.par_sort_unstable();
+    // Only which voxels are among the k smallest matters, not their order: a selection is
+    // linear where a sort is not. (hash, voxel) pairs are distinct, so the set is unique.
+    if k > 0 && k < n {
+        ranked.select_nth_unstable(k);
+    }
     let mut out = vec![false; n];
     for &(_, v) in &ranked[..k] {
         out[v as usize] = true;
@@ -243,6 +268,14 @@ mod tests {
         let mut m: Vec<u32> = v.members_of(1).to_vec();
         m.sort();
         assert_eq!(m, vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn views_follow_from_indices_when_grouped() {
+        // View 1 has no observations: indices 2 and 3 belong to view 2.
+        assert_eq!(view_firsts(&[0, 0, 2, 2, 3]), Some(vec![0, 2, 2, 4]));
+        assert_eq!(view_firsts(&[1, 0]), None);
+        assert_eq!(view_firsts(&[]), Some(vec![]));
     }
 
     #[test]
