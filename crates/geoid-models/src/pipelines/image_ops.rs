@@ -18,6 +18,24 @@ pub fn max_edge_size(h: i64, w: i64, max_edge: i64) -> Result<(i64, i64)> {
     Ok((nh, nw))
 }
 
+/// Checks that `images` is a non-empty [N, 3, H, W] batch with values in [0, 1], as both
+/// predictors take it; returns (N, H, W).
+pub fn check_images(images: &Tensor) -> Result<(i64, i64, i64)> {
+    let size = images.size();
+    if size.len() != 4 || size[1] != 3 || size[0] == 0 {
+        return Err(Error::Input(format!(
+            "images must be [N, 3, H, W]; got {size:?}"
+        )));
+    }
+    let (lo, hi) = (f64::try_from(images.min())?, f64::try_from(images.max())?);
+    if !(lo >= 0.0 && hi <= 1.0) {
+        return Err(Error::Input(format!(
+            "image values must lie in [0, 1]; found [{lo}, {hi}] (NaN counts as outside)"
+        )));
+    }
+    Ok((size[0], size[2], size[3]))
+}
+
 /// Bilinear resize, antialiased when shrinking (PyTorch `interpolate(..., antialias=True)`).
 pub fn resize_antialias(x: &Tensor, h: i64, w: i64) -> Result<Tensor> {
     Ok(x.f_internal_upsample_bilinear2d_aa([h, w], false, None, None)?)

@@ -10,7 +10,9 @@ use serde::Deserialize;
 use tch::{Device, Kind, Tensor};
 
 use super::components::{self, Loaded, DIFFUSERS_WEIGHTS, TRANSFORMERS_WEIGHTS};
-use super::image_ops::{max_edge_size, pad_to_multiple, resize_antialias, resize_bilinear, unpad};
+use super::image_ops::{
+    check_images, max_edge_size, pad_to_multiple, resize_antialias, resize_bilinear, unpad,
+};
 use super::text_cache::empty_prompt_embedding;
 use crate::device::Precision;
 use crate::error::{Error, Result};
@@ -262,19 +264,7 @@ impl Marigold {
         resolution: i64,
         batch: i64,
     ) -> Result<(Tensor, ProcessingGrid)> {
-        let size = images.size();
-        if size.len() != 4 || size[1] != 3 || size[0] == 0 {
-            return Err(Error::Input(format!(
-                "images must be [N, 3, H, W]; got {size:?}"
-            )));
-        }
-        let (n, h, w) = (size[0], size[2], size[3]);
-        let (lo, hi) = (f64::try_from(images.min())?, f64::try_from(images.max())?);
-        if !(lo >= 0.0 && hi <= 1.0) {
-            return Err(Error::Input(format!(
-                "image values must lie in [0, 1]; found [{lo}, {hi}] (NaN counts as outside)"
-            )));
-        }
+        let (n, h, w) = check_images(images)?;
         let grid = self.grid(h, w, resolution)?;
         let x = images.to_device(self.device).to_kind(Kind::Float) * 2.0 - 1.0;
         let x = if grid.resized != (h, w) {
@@ -305,9 +295,7 @@ impl Marigold {
 
     /// A fresh scheduler set to `steps` steps.
     pub fn scheduler(&self, steps: usize) -> Result<DdimScheduler> {
-        let mut s = DdimScheduler::new(self.scheduler.clone())?;
-        s.set_timesteps(steps)?;
-        Ok(s)
+        DdimScheduler::with_steps(self.scheduler.clone(), steps)
     }
 
     /// The UNet's output for the prediction latent `pred` [B, T*4, h, w] next to `image_latent`

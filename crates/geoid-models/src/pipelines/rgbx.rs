@@ -10,7 +10,7 @@ use serde::Deserialize;
 use tch::{Device, Kind, Tensor};
 
 use super::components::{self, Loaded, DIFFUSERS_WEIGHTS, TRANSFORMERS_WEIGHTS};
-use super::image_ops::resize_antialias;
+use super::image_ops::{check_images, resize_antialias};
 use super::marigold::ProcessingGrid;
 use super::text_cache::prompt_embeddings;
 use super::tokenizer::ClipTokenizer;
@@ -325,21 +325,10 @@ impl RgbX {
         images: &Tensor,
         resolution: i64,
     ) -> Result<(Tensor, ProcessingGrid)> {
-        let size = images.size();
-        if size.len() != 4 || size[1] != 3 || size[0] == 0 {
-            return Err(Error::Input(format!(
-                "images must be [N, 3, H, W]; got {size:?}"
-            )));
-        }
-        let (lo, hi) = (f64::try_from(images.min())?, f64::try_from(images.max())?);
-        if !(lo >= 0.0 && hi <= 1.0) {
-            return Err(Error::Input(format!(
-                "image values must lie in [0, 1]; found [{lo}, {hi}] (NaN counts as outside)"
-            )));
-        }
-        let grid = self.grid(size[2], size[3], resolution)?;
+        let (_, h, w) = check_images(images)?;
+        let grid = self.grid(h, w, resolution)?;
         let linear = images.to_device(self.device).to_kind(Kind::Float);
-        let linear = if grid.resized != (size[2], size[3]) {
+        let linear = if grid.resized != (h, w) {
             resize_antialias(&linear, grid.resized.0, grid.resized.1)?
         } else {
             linear
@@ -352,9 +341,7 @@ impl RgbX {
 
     /// A fresh scheduler set to `steps` steps.
     pub fn scheduler(&self, steps: usize) -> Result<DdimScheduler> {
-        let mut s = DdimScheduler::new(self.scheduler.clone())?;
-        s.set_timesteps(steps)?;
-        Ok(s)
+        DdimScheduler::with_steps(self.scheduler.clone(), steps)
     }
 
     /// The UNet's output for the AOV latent `x` [B, 4, h, w] beside `image_latent` at `t`,

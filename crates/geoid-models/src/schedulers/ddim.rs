@@ -195,6 +195,13 @@ impl DdimScheduler {
         })
     }
 
+    /// A scheduler of `config` set to `steps` inference steps.
+    pub fn with_steps(config: DdimConfig, steps: usize) -> Result<Self> {
+        let mut s = Self::new(config)?;
+        s.set_timesteps(steps)?;
+        Ok(s)
+    }
+
     /// Sets the inference timesteps for `steps` steps (diffusers `set_timesteps`).
     pub fn set_timesteps(&mut self, steps: usize) -> Result<()> {
         let t = self.config.num_train_timesteps;
