@@ -8,10 +8,11 @@
 #   bash scripts/main-job.sh SCENE       # a folder with geometry.safetensors (or predictions.npz)
 #                                        # and predictions.safetensors (or a predictions folder):
 #                                        # phase 2 and the evaluation on those
-#   bash scripts/main-job.sh             # offline: a 16-view synthetic scene with known answers
-#                                        # through consensus and evaluation, then `geoid run` on its
-#                                        # photos with the tiny random test models, Marigold and
-#                                        # RGB<->X (a check of the plumbing, not of their quality)
+#   bash scripts/main-job.sh             # offline: `geoid demo` - the whole method on the committed
+#                                        # tabletop scene (perturbed true geometry) with geoid's
+#                                        # embedded pixel model trained on procedural renders:
+#                                        # held-out MAD and quality against the truth, unguided vs
+#                                        # guided, for 4, 8 and 16 views (about a minute on 2 cores)
 #
 # Installs libtorch (PyPI torch==2.11.0) into a venv outside the repo when missing. Outputs go
 # to OUT (default out/main-job).
@@ -38,18 +39,7 @@ scene_job() {
 }
 
 if [ -z "$arg" ]; then
-  scene="$out/scene"
-  "$geoid" synth --out "$scene" --views 16 --photos
-  scene_job "$scene"
-  tiny=crates/geoid-models/tests/fixtures/marigold-tiny/model
-  rm -rf "$out/tiny-model" && cp -r "$tiny" "$out/tiny-model"
-  "$geoid" run "$scene/images" --out "$out/run" --geometry "$scene/geometry.safetensors" \
-    --weights "$out/tiny-model" --resolution 64 --steps 4 --lr 0.5 --device cpu
-  tiny_rgbx=crates/geoid-models/tests/fixtures/rgbx-tiny/model
-  rm -rf "$out/tiny-rgbx" && cp -r "$tiny_rgbx" "$out/tiny-rgbx"
-  "$geoid" run "$scene/images" --out "$out/run-rgbx" --geometry "$scene/geometry.safetensors" \
-    --model rgbx --weights "$out/tiny-rgbx" --resolution 64 --steps 4 --lr 0.5 --device cpu
-  echo "outputs in $out: consensus.safetensors, consensus.json, eval.json (synthetic scene); run/ and run-rgbx/ (geoid run with the tiny test Marigold and RGB<->X models)"
+  "$geoid" demo --out "$out/demo"
 elif [ -e "$arg/geometry.safetensors" ] || [ -e "$arg/predictions.npz" ]; then
   scene_job "$arg"
   echo "outputs in $out: consensus.safetensors, consensus.json (summary), eval.json"

@@ -39,6 +39,14 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The whole method on a committed benchmark scene with the embedded pixel model: no
+    /// download, about a minute on a CPU.
+    ///
+    /// A perturbed copy of the scene's true geometry stands in for an estimate; for each view
+    /// count the unguided pass, the consensus, the guided pass and the held-out MAD of both,
+    /// plus albedo PSNR / SSIM and roughness / metallicity RMSE against the true maps. Run it
+    /// from the repository root (the scenes are in data/scenes/).
+    Demo(commands::demo::Args),
     /// Phase 2: voxel consensus and per-view guidance targets from geometry + predictions.
     ///
     /// Pools the confident 3D points of all views, groups them into voxels of alpha x the median
@@ -96,6 +104,13 @@ enum Command {
     /// A rendered scene's true or perturbed geometry as a geometry file, and the simulated
     /// predictor's maps (a simulation, not a model) as a predictions folder.
     Scene(commands::scene::Args),
+    /// Train geoid's small pixel-space intrinsic model on procedural renders.
+    ///
+    /// The renders come from scripts/training/render_training.py. Marigold's objective in pixel
+    /// space: v-prediction on a zero-terminal-SNR schedule, the photo concatenated with the
+    /// noised target, masked MSE over the pixels that see a surface; Adam, warm-up, gradient
+    /// clipping; the moving average of the weights is written. Runs on the CPU.
+    Train(commands::train::Args),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(commands::bench::Bench),
@@ -168,6 +183,7 @@ fn main() -> ExitCode {
         .with_target(false)
         .init();
     let result = match cli.command {
+        Command::Demo(a) => commands::demo::run(a),
         Command::Consensus(a) => commands::consensus::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Geometry(a) => commands::geometry::run(a),
@@ -177,6 +193,7 @@ fn main() -> ExitCode {
         Command::Export(e) => commands::export::run(e),
         Command::Synth(a) => commands::synth::run(a),
         Command::Scene(a) => commands::scene::run(a),
+        Command::Train(a) => commands::train::run(a),
         Command::Bench(b) => commands::bench::run(b),
     };
     match result {

@@ -2,39 +2,12 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-
-use common::{copy_dir, err, ok};
-
-fn tabletop() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/scenes/tabletop")
-}
-
-/// A copy of the tabletop scene reduced to its first `n` views (name order).
-fn small_scene(dir: &Path, n: usize) -> PathBuf {
-    let out = dir.join("scene");
-    copy_dir(&tabletop(), &out);
-    let cams: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_str(&std::fs::read_to_string(out.join("cameras.json")).unwrap()).unwrap();
-    let dropped: Vec<String> = cams.keys().skip(n).cloned().collect();
-    let kept: serde_json::Map<String, serde_json::Value> = cams.into_iter().take(n).collect();
-    std::fs::write(
-        out.join("cameras.json"),
-        serde_json::to_string(&kept).unwrap(),
-    )
-    .unwrap();
-    for name in dropped {
-        std::fs::remove_file(out.join("images").join(format!("{name}.png"))).unwrap();
-        std::fs::remove_file(out.join("depth").join(format!("{name}.png"))).unwrap();
-        std::fs::remove_dir_all(out.join("gt").join(&name)).unwrap();
-    }
-    out
-}
+use common::{err, ok, tabletop_subset};
 
 #[test]
 fn scene_exports_geometry_and_simulated_predictions_and_names_a_missing_file() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = small_scene(dir.path(), 3);
+    let scene = tabletop_subset(dir.path(), 3);
     let s = scene.to_str().unwrap();
     let out = dir.path().join("out");
     let o = out.to_str().unwrap();
@@ -83,7 +56,7 @@ fn scene_exports_geometry_and_simulated_predictions_and_names_a_missing_file() {
 #[test]
 fn bench_consistency_scores_the_truth_as_consistent() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = small_scene(dir.path(), 4);
+    let scene = tabletop_subset(dir.path(), 4);
     let s = scene.to_str().unwrap();
     let out = dir.path().join("bench");
     let gt = scene.join("gt");

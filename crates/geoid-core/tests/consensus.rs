@@ -391,3 +391,38 @@ fn heldout_voxels_never_become_targets() {
         assert_eq!(t.total(), 0);
     }
 }
+
+#[test]
+fn mean_estimator_and_no_outlier_rejection_are_the_ablations() {
+    use consensus::Estimator;
+    let scene = small(4);
+    let run = |estimator, outlier_k| {
+        let config = ConsensusConfig {
+            estimator,
+            outlier_k,
+            ..Default::default()
+        };
+        consensus::run(scene.geometry.clone(), &scene.predictions, &config).unwrap()
+    };
+    let median = run(Estimator::Median, consensus::targets::OUTLIER_K);
+    let mean = run(Estimator::Mean, consensus::targets::OUTLIER_K);
+    let all = run(Estimator::Median, f64::INFINITY);
+    // Same voxels; the estimates differ where the views disagree, the mean's spread (std) is
+    // not the scaled MAD.
+    assert_eq!(median.len(), mean.len());
+    let (a, b) = (&median.modalities[0], &mean.modalities[0]);
+    let differ = a.value.iter().zip(&b.value).filter(|(x, y)| x != y).count();
+    assert!(differ > a.value.len() / 2, "{differ} of {}", a.value.len());
+    assert_ne!(a.sigma, b.sigma);
+    // With k = inf no visible pair is an outlier, and every non-held-out one is a target.
+    let s = &all.summary;
+    for m in ["albedo", "roughness", "metallic"] {
+        assert!(median.summary.targets[m].outliers > 0, "{m}");
+        assert_eq!(s.targets[m].outliers, 0, "{m}");
+        assert_eq!(
+            s.heldout_visible_pairs + s.off_grid_pairs + s.targets[m].voxel_targets,
+            s.visible_pairs,
+            "{m}"
+        );
+    }
+}

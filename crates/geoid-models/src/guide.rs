@@ -10,23 +10,25 @@ use tch::Device;
 
 use crate::error::{Error, Result};
 use crate::guidance::{guided_sample, GuidanceConfig, StepLog, ViewTargets};
-use crate::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions, ProcessingGrid};
+use crate::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions};
+use crate::pipelines::pixel::{PixelGuided, PixelIid};
 use crate::pipelines::rgbx::{RgbX, RgbXGuided, RgbXOptions};
 use crate::predict::{
-    image_tensor, marigold_maps, rgbx_noise, to_map, whole_image_grid, AovMaps, InputImage,
-    NoiseSource, PhotoEncoding, PredictOutput,
+    all_three, image_tensor, marigold_maps, pixel_maps, push_three, rgbx_noise, to_map,
+    whole_image_grid, AovMaps, InputImage, NoiseSource, PhotoEncoding, PixelOptions, PredictOutput,
 };
 
 /// The targets of view `view` (consensus order) for each modality in [`Modality::ALL`] order,
 /// moved from the view's prediction grid to the processing grid `grid` of its image (absent
-/// modalities give empty sets).
+/// modalities give empty sets). `resized` is the (H, W) of the image on the processing grid
+/// before padding.
 pub fn view_targets(
     consensus: &Consensus,
     view: usize,
-    grid: &ProcessingGrid,
+    resized: (i64, i64),
     device: Device,
 ) -> Result<Vec<ViewTargets>> {
-    let map = to_processing(&consensus.views[view], grid);
+    let map = to_processing(&consensus.views[view], resized);
     Modality::ALL
         .iter()
         .map(
@@ -51,13 +53,13 @@ pub fn view_targets(
 
 /// The map from a view's prediction grid to its processing grid: both cover the whole image,
 /// the processing grid at the resized size (padding is right and bottom, so it adds no offset).
-pub fn to_processing(pred_grid: &ViewGrid, grid: &ProcessingGrid) -> Affine2 {
+pub fn to_processing(pred_grid: &ViewGrid, resized: (i64, i64)) -> Affine2 {
     let processing = ViewGrid::whole_image(
         pred_grid.name.clone(),
         pred_grid.image_width,
         pred_grid.image_height,
-        grid.resized.1 as usize,
-        grid.resized.0 as usize,
+        resized.1 as usize,
+        resized.0 as usize,
     );
     pred_grid.affine_to(&processing)
 }
@@ -117,6 +119,43 @@ fn target_counts(targets: &[ViewTargets]) -> [usize; 3] {
     [0, 1, 2].map(|i| targets[i].len() as usize)
 }
 
+/// The results of a predictor that guides all three modalities in one pass, view by view.
+#[derive(Default)]
+struct Joint {
+    views: Vec<ViewGrid>,
+    maps: [Vec<Map>; 3],
+    logs: Vec<GuidedView>,
+}
+
+impl Joint {
+    fn push(
+        &mut self,
+        img: &InputImage,
+        image: &tch::Tensor,
+        maps: [Map; 3],
+        targets: &[ViewTargets],
+        log: Vec<StepLog>,
+        progress: &mut impl FnMut(&GuidedView),
+    ) {
+        push_three(&mut self.maps, maps);
+        self.views.push(whole_image_grid(&img.name, image));
+        let done = GuidedView {
+            name: img.name.clone(),
+            targets: target_counts(targets),
+            passes: vec![GuidedPass {
+                label: "joint".into(),
+                log,
+            }],
+        };
+        progress(&done);
+        self.logs.push(done);
+    }
+
+    fn finish(self) -> (Predictions, Vec<GuidedView>) {
+        (all_three(self.views, self.maps), self.logs)
+    }
+}
+
 /// Runs the guided pass of Marigold on every view of the consensus, in its order, each with
 /// the image of the same name from `images` (extra images are ignored), one view at a time;
 /// `progress` is called after each.
@@ -132,14 +171,17 @@ pub fn guide_marigold(
     let steps = opts.steps.unwrap_or(model.default_steps);
     let scheduler = model.scheduler(steps)?;
     let resolution = model.resolution(opts);
-    let mut views = Vec::new();
-    let mut maps: [Vec<Map>; 3] = Default::default();
-    let mut logs = Vec::new();
+    let mut joint = Joint::default();
     for vi in 0..consensus.views.len() {
         let (img, image) = consensus_image(consensus, vi, images, PhotoEncoding::Display)?;
         let s = image.size();
         let (image_latent, grid) = model.image_latents(&image, resolution, 1)?;
-        let targets = vec![view_targets(consensus, vi, &grid, image_latent.device())?];
+        let targets = vec![view_targets(
+            consensus,
+            vi,
+            grid.resized,
+            image_latent.device(),
+        )?];
         let shape = [model.prediction_channels(), grid.latent.0, grid.latent.1];
         // In the model's precision, as the unguided pass has it.
         let x_t = noise
@@ -153,31 +195,16 @@ pub fn guide_marigold(
         let (latent, log) = guided_sample(&guided, &scheduler, &x_t, &targets, cfg)?;
         let decoded = tch::no_grad(|| model.decode(&latent));
         let out = model.finish(decoded, grid, 1, 1, (s[2], s[3]))?;
-        let [a, r, m] = marigold_maps(&out.prediction)?;
-        maps[0].push(a);
-        maps[1].push(r);
-        maps[2].push(m);
-        views.push(whole_image_grid(&img.name, &image));
-        let done = GuidedView {
-            name: img.name.clone(),
-            targets: target_counts(&targets[0]),
-            passes: vec![GuidedPass {
-                label: "joint".into(),
-                log,
-            }],
-        };
-        progress(&done);
-        logs.push(done);
+        joint.push(
+            img,
+            &image,
+            marigold_maps(&out.prediction)?,
+            &targets[0],
+            log,
+            &mut progress,
+        );
     }
-    let [a, r, m] = maps;
-    Ok((
-        Predictions {
-            views,
-            grids_assumed: false,
-            maps: [Some(a), Some(r), Some(m)],
-        },
-        logs,
-    ))
+    Ok(joint.finish())
 }
 
 /// Runs RGB<->X over every view of the consensus, in its order: one pass per AOV in `opts`,
@@ -200,7 +227,7 @@ pub fn guide_rgbx(
         let (img, image) = consensus_image(consensus, vi, images, PhotoEncoding::Linear)?;
         let s = image.size();
         let (image_latent, grid) = model.image_latents(&image, opts.resolution)?;
-        let all = view_targets(consensus, vi, &grid, image_latent.device())?;
+        let all = view_targets(consensus, vi, grid.resized, image_latent.device())?;
         let shape = [model.latent_channels(), grid.latent.0, grid.latent.1];
         let start = rgbx_noise(noise, &img.name, &shape)?.to_device(image_latent.device());
         let mut passes = Vec::new();
@@ -241,6 +268,51 @@ pub fn guide_rgbx(
     Ok((maps.into_output(views, &opts.aovs), logs))
 }
 
+/// Runs the guided pass of the pixel model on every view of the consensus, one view at a
+/// time, as [`guide_marigold`] does: one pass over the three modalities' targets.
+pub fn guide_pixel(
+    model: &PixelIid,
+    images: &[InputImage],
+    consensus: &Consensus,
+    opts: &PixelOptions,
+    cfg: &GuidanceConfig,
+    noise: &mut NoiseSource,
+    mut progress: impl FnMut(&GuidedView),
+) -> Result<(Predictions, Vec<GuidedView>)> {
+    let scheduler = model.scheduler(opts.steps)?;
+    let mut joint = Joint::default();
+    for vi in 0..consensus.views.len() {
+        let (img, image) = consensus_image(consensus, vi, images, PhotoEncoding::Display)?;
+        let s = image.size();
+        let (input, grid) = model.image_input(&image, opts.resolution)?;
+        let targets = vec![view_targets(consensus, vi, grid.resized, input.device())?];
+        let (ph, pw) = grid.padded();
+        let x_t = noise
+            .draw(
+                &img.name,
+                1,
+                &[crate::pipelines::pixel::PREDICTION_CHANNELS, ph, pw],
+            )?
+            .to_device(input.device())
+            .to_kind(model.kind());
+        let guided = PixelGuided {
+            model,
+            image: input,
+        };
+        let (x, log) = guided_sample(&guided, &scheduler, &x_t, &targets, cfg)?;
+        let out = model.finish(&model.decode(&x.detach()), grid, (s[2], s[3]))?;
+        joint.push(
+            img,
+            &image,
+            pixel_maps(&out.get(0))?,
+            &targets[0],
+            log,
+            &mut progress,
+        );
+    }
+    Ok(joint.finish())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -249,12 +321,7 @@ mod tests {
     fn targets_move_to_the_processing_grid_through_the_image() {
         // Predictions at 64 x 48 of a 128 x 96 image; processed at 32 x 24 (+ padding).
         let pred = ViewGrid::whole_image("v", 128, 96, 64, 48);
-        let grid = ProcessingGrid {
-            resized: (24, 32),
-            padding: (0, 0),
-            latent: (12, 16),
-        };
-        let m = to_processing(&pred, &grid);
+        let m = to_processing(&pred, (24, 32));
         // Prediction pixel u covers image [2u, 2u + 2); processing pixel p covers [4p, 4p + 4):
         // p = (u + 0.5) / 2 - 0.5.
         let (u, v) = m.apply(1.0, 3.0);
@@ -271,12 +338,7 @@ mod tests {
         // at 32 is processed at 22 x 32 (width 23 floored to 22): y scales by 32 / 30, x not at
         // all, so p_y = (v + 0.5) * 32 / 30 - 0.5.
         let pred = ViewGrid::whole_image("w", 22, 30, 22, 30);
-        let grid = ProcessingGrid {
-            resized: (32, 22),
-            padding: (0, 0),
-            latent: (16, 11),
-        };
-        let (u, v) = to_processing(&pred, &grid).apply(5.0, 29.0);
+        let (u, v) = to_processing(&pred, (32, 22)).apply(5.0, 29.0);
         assert!(
             (u - 5.0).abs() < 1e-12 && (v - (29.5 * 32.0 / 30.0 - 0.5)).abs() < 1e-12,
             "{u} {v}"

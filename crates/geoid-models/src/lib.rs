@@ -19,6 +19,7 @@ pub mod pipelines;
 pub mod predict;
 pub mod predictor;
 pub mod schedulers;
+pub mod training;
 pub mod weights;
 
 pub use error::{Error, Result};

@@ -14,6 +14,7 @@ use tch::Tensor;
 use crate::error::{Error, Result};
 use crate::pipelines::marigold::{Marigold, MarigoldOptions};
 use crate::pipelines::noise::{self, NoiseFile};
+use crate::pipelines::pixel::{PixelIid, PREDICTION_CHANNELS};
 use crate::pipelines::rgbx::{Aov, RgbX, RgbXOptions};
 
 /// Marigold stores its material channels as value^(1/2.2); this undoes it.
@@ -167,6 +168,23 @@ pub fn marigold_maps(prediction: &Tensor) -> Result<[Map; 3]> {
     Ok([albedo, channel(0), channel(1)])
 }
 
+/// Predictions of albedo, roughness and metallicity (in that order in `maps`) on `views`.
+pub(crate) fn all_three(views: Vec<ViewGrid>, maps: [Vec<Map>; 3]) -> Predictions {
+    let [a, r, m] = maps;
+    Predictions {
+        views,
+        grids_assumed: false,
+        maps: [Some(a), Some(r), Some(m)],
+    }
+}
+
+/// Pushes one view's three maps onto the per-modality lists.
+pub(crate) fn push_three(lists: &mut [Vec<Map>; 3], maps: [Map; 3]) {
+    for (list, map) in lists.iter_mut().zip(maps) {
+        list.push(map);
+    }
+}
+
 /// What a predictor gives for a folder of photos.
 #[derive(Debug)]
 pub struct PredictOutput {
@@ -174,6 +192,16 @@ pub struct PredictOutput {
     pub predictions: Predictions,
     /// Further maps per view (RGB<->X's normal and irradiance), by name, in view order.
     pub extra: Vec<(String, Vec<Map>)>,
+}
+
+impl PredictOutput {
+    /// The consensus maps and nothing else.
+    pub fn maps_only(predictions: Predictions) -> Self {
+        Self {
+            predictions,
+            extra: Vec::new(),
+        }
+    }
 }
 
 /// Calls `each` on runs of consecutive same-size images, at most `per_batch` long, with their
@@ -241,22 +269,80 @@ pub fn predict_marigold(
         let out = model.predict(&Tensor::cat(&batch, 0), &Tensor::cat(&noise, 0), opts)?;
         let t = model.targets.len() as i64;
         for (b, k) in range.enumerate() {
-            let [albedo, roughness, metallic] =
-                marigold_maps(&out.prediction.narrow(0, b as i64 * t, t))?;
-            maps[0].push(albedo);
-            maps[1].push(roughness);
-            maps[2].push(metallic);
+            push_three(
+                &mut maps,
+                marigold_maps(&out.prediction.narrow(0, b as i64 * t, t))?,
+            );
             views.push(whole_image_grid(&images[k].name, &batch[b]));
             progress(&images[k].name);
         }
         Ok(())
     })?;
-    let [a, r, m] = maps;
-    Ok(Predictions {
-        views,
-        grids_assumed: false,
-        maps: [Some(a), Some(r), Some(m)],
-    })
+    Ok(all_three(views, maps))
+}
+
+/// How to run the pixel model.
+#[derive(Debug, Clone, Copy)]
+pub struct PixelOptions {
+    /// DDIM steps.
+    pub steps: usize,
+    /// Longer side of the processing grid (0: the input size).
+    pub resolution: i64,
+    /// Views through the UNet at once.
+    pub batch_size: usize,
+}
+
+/// Linear albedo, roughness and metallicity of one view from the pixel model's [5, H, W]
+/// output in [0, 1] (albedo sRGB-encoded).
+pub fn pixel_maps(out: &Tensor) -> Result<[Map; 3]> {
+    let mut albedo = to_map(&out.narrow(0, 0, 3))?;
+    for v in &mut albedo.data {
+        *v = srgb_to_linear(*v);
+    }
+    Ok([
+        albedo,
+        to_map(&out.narrow(0, 3, 1))?,
+        to_map(&out.narrow(0, 4, 1))?,
+    ])
+}
+
+/// Runs the pixel model on every image (same-size views batched up to `opts.batch_size`).
+pub fn predict_pixel(
+    model: &PixelIid,
+    images: &[InputImage],
+    opts: &PixelOptions,
+    noise: &mut NoiseSource,
+    mut progress: impl FnMut(&str),
+) -> Result<Predictions> {
+    let scheduler = model.scheduler(opts.steps)?;
+    let mut views = Vec::with_capacity(images.len());
+    let mut maps: [Vec<Map>; 3] = Default::default();
+    same_size_batches(
+        images,
+        PhotoEncoding::Display,
+        opts.batch_size,
+        |range, batch| {
+            let s = batch[0].size();
+            let (input, grid) = model.image_input(&Tensor::cat(&batch, 0), opts.resolution)?;
+            let (ph, pw) = grid.padded();
+            let noise = range
+                .clone()
+                .map(|k| noise.draw(&images[k].name, 1, &[PREDICTION_CHANNELS, ph, pw]))
+                .collect::<Result<Vec<_>>>()?;
+            let x = model.sample(&input, &Tensor::cat(&noise, 0), &scheduler)?;
+            let out = model.finish(&model.decode(&x), grid, (s[2], s[3]))?;
+            for (b, k) in range.enumerate() {
+                let [a, r, m] = pixel_maps(&out.get(b as i64))?;
+                maps[0].push(a);
+                maps[1].push(r);
+                maps[2].push(m);
+                views.push(whole_image_grid(&images[k].name, &batch[b]));
+                progress(&images[k].name);
+            }
+            Ok(())
+        },
+    )?;
+    Ok(all_three(views, maps))
 }
 
 /// Maps per AOV, one per view, collected into the predictions (albedo, roughness,

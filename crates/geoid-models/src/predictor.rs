@@ -9,10 +9,14 @@ use tch::Device;
 use crate::device::Precision;
 use crate::error::{Error, Result};
 use crate::guidance::GuidanceConfig;
-use crate::guide::{guide_marigold, guide_rgbx, GuidedView};
+use crate::guide::{guide_marigold, guide_pixel, guide_rgbx, GuidedView};
 use crate::pipelines::marigold::{self, Marigold, MarigoldOptions, MARIGOLD_IID_APPEARANCE};
+use crate::pipelines::pixel::{self, PixelIid};
 use crate::pipelines::rgbx::{self, Aov, RgbX, RgbXOptions, RGB_TO_X};
-use crate::predict::{predict_marigold, predict_rgbx, InputImage, NoiseSource, PredictOutput};
+use crate::predict::{
+    predict_marigold, predict_pixel, predict_rgbx, InputImage, NoiseSource, PixelOptions,
+    PredictOutput,
+};
 
 /// Which predictor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -21,6 +25,8 @@ pub enum PredictorKind {
     Marigold,
     /// RGB<->X: one text-conditioned pass per AOV.
     RgbX,
+    /// geoid's small pixel-space model, trained on procedural renders (embedded in the binary).
+    Pixel,
 }
 
 impl PredictorKind {
@@ -29,14 +35,16 @@ impl PredictorKind {
         match self {
             PredictorKind::Marigold => "marigold-iid-appearance",
             PredictorKind::RgbX => "rgbx",
+            PredictorKind::Pixel => "pixel",
         }
     }
 
-    /// The Hub id of the paper's checkpoint.
-    pub fn hub_id(self) -> &'static str {
+    /// The Hub id of the paper's checkpoint (`None`: the model is embedded).
+    pub fn hub_id(self) -> Option<&'static str> {
         match self {
-            PredictorKind::Marigold => MARIGOLD_IID_APPEARANCE,
-            PredictorKind::RgbX => RGB_TO_X,
+            PredictorKind::Marigold => Some(MARIGOLD_IID_APPEARANCE),
+            PredictorKind::RgbX => Some(RGB_TO_X),
+            PredictorKind::Pixel => None,
         }
     }
 
@@ -45,22 +53,35 @@ impl PredictorKind {
         match self {
             PredictorKind::Marigold => marigold::needed_files(),
             PredictorKind::RgbX => rgbx::needed_files(),
+            PredictorKind::Pixel => pixel::needed_files(),
         }
     }
 
-    /// DDIM steps of the paper's runs (appendix A): 10 for Marigold, 50 for RGB<->X.
+    /// DDIM steps of the paper's runs (appendix A): 10 for Marigold, 50 for RGB<->X; the
+    /// pixel model's own default.
     pub fn paper_steps(self) -> usize {
         match self {
             PredictorKind::Marigold => 10,
             PredictorKind::RgbX => rgbx::PAPER_STEPS,
+            PredictorKind::Pixel => pixel::DEFAULT_STEPS,
         }
     }
 
-    /// Guidance learning rate of the paper's runs: 50 for Marigold, 10 for RGB<->X.
+    /// Guidance learning rate of the paper's runs: 50 for Marigold, 10 for RGB<->X; the pixel
+    /// model's measured choice (its latent is the maps themselves, in [-1, 1]).
     pub fn paper_lr(self) -> f64 {
         match self {
             PredictorKind::Marigold => 50.0,
             PredictorKind::RgbX => 10.0,
+            PredictorKind::Pixel => pixel::DEFAULT_LR,
+        }
+    }
+
+    /// Processing resolution of the paper's runs (512); the pixel model's training scale.
+    pub fn paper_resolution(self) -> i64 {
+        match self {
+            PredictorKind::Marigold | PredictorKind::RgbX => PAPER_RESOLUTION,
+            PredictorKind::Pixel => pixel::DEFAULT_RESOLUTION,
         }
     }
 }
@@ -90,6 +111,8 @@ pub enum Predictor {
     Marigold(Marigold),
     /// RGB<->X.
     RgbX(RgbX),
+    /// The pixel model.
+    Pixel(PixelIid),
 }
 
 impl Predictor {
@@ -106,6 +129,7 @@ impl Predictor {
                 Predictor::Marigold(Marigold::load(root, device, precision, variant)?)
             }
             PredictorKind::RgbX => Predictor::RgbX(RgbX::load(root, device, precision, variant)?),
+            PredictorKind::Pixel => Predictor::Pixel(PixelIid::load(root, device, precision)?),
         })
     }
 
@@ -114,6 +138,7 @@ impl Predictor {
         match self {
             Predictor::Marigold(_) => PredictorKind::Marigold,
             Predictor::RgbX(_) => PredictorKind::RgbX,
+            Predictor::Pixel(_) => PredictorKind::Pixel,
         }
     }
 
@@ -122,6 +147,7 @@ impl Predictor {
         opts.steps.unwrap_or(match self {
             Predictor::Marigold(m) => m.default_steps,
             Predictor::RgbX(_) => rgbx::PAPER_STEPS,
+            Predictor::Pixel(m) => m.default_steps,
         })
     }
 
@@ -131,6 +157,20 @@ impl Predictor {
         opts.resolution.unwrap_or(match self {
             Predictor::Marigold(m) => m.default_resolution,
             Predictor::RgbX(_) => PAPER_RESOLUTION,
+            Predictor::Pixel(m) => m.default_resolution,
+        })
+    }
+
+    fn pixel_options(&self, opts: &PredictorOptions) -> Result<PixelOptions> {
+        if opts.ensemble > 1 {
+            return Err(Error::Input(
+                "--ensemble is Marigold's; the pixel model runs one sample per view".into(),
+            ));
+        }
+        Ok(PixelOptions {
+            steps: self.steps(opts),
+            resolution: self.resolution(opts),
+            batch_size: opts.batch_size.max(1),
         })
     }
 
@@ -170,19 +210,23 @@ impl Predictor {
         progress: impl FnMut(&str),
     ) -> Result<PredictOutput> {
         match self {
-            Predictor::Marigold(m) => Ok(PredictOutput {
-                predictions: predict_marigold(
-                    m,
-                    images,
-                    &self.marigold_options(opts),
-                    noise,
-                    progress,
-                )?,
-                extra: Vec::new(),
-            }),
+            Predictor::Marigold(m) => Ok(PredictOutput::maps_only(predict_marigold(
+                m,
+                images,
+                &self.marigold_options(opts),
+                noise,
+                progress,
+            )?)),
             Predictor::RgbX(m) => {
                 predict_rgbx(m, images, &self.rgbx_options(opts)?, noise, progress)
             }
+            Predictor::Pixel(m) => Ok(PredictOutput::maps_only(predict_pixel(
+                m,
+                images,
+                &self.pixel_options(opts)?,
+                noise,
+                progress,
+            )?)),
         }
     }
 
@@ -207,13 +251,7 @@ impl Predictor {
                     noise,
                     progress,
                 )?;
-                Ok((
-                    PredictOutput {
-                        predictions,
-                        extra: Vec::new(),
-                    },
-                    views,
-                ))
+                Ok((PredictOutput::maps_only(predictions), views))
             }
             Predictor::RgbX(m) => guide_rgbx(
                 m,
@@ -224,6 +262,18 @@ impl Predictor {
                 noise,
                 progress,
             ),
+            Predictor::Pixel(m) => {
+                let (predictions, views) = guide_pixel(
+                    m,
+                    images,
+                    consensus,
+                    &self.pixel_options(opts)?,
+                    cfg,
+                    noise,
+                    progress,
+                )?;
+                Ok((PredictOutput::maps_only(predictions), views))
+            }
         }
     }
 }

@@ -23,6 +23,13 @@ use serde::Serialize;
 use crate::inputs::{read_predictions, write_json};
 use crate::plot::{Figure, Panel, Series};
 use crate::progress::bar;
+use geoid_core::evaluation::quality::{quality, Quality};
+use geoid_models::device::{parse_device, Precision};
+use geoid_models::guidance::GuidanceConfig;
+use geoid_models::hub;
+use geoid_models::predict::{list_images, InputImage, NoiseSource};
+use geoid_models::predictor::{Predictor, PredictorOptions};
+use std::time::Instant;
 
 /// Options of `geoid bench consistency`.
 #[derive(clap::Args)]
@@ -39,6 +46,9 @@ pub struct ConsistencyBench {
     /// Seed of the subsets.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Which geometries: the true one, the perturbed one, or both.
+    #[arg(long, default_value = "both", value_parser = ["both", "true", "perturbed"])]
+    pub geometry: String,
     /// Initial predictions of a real predictor (a predictions folder or file over the scene's
     /// views); default: the simulated predictor.
     #[arg(long, value_name = "DIR|FILE")]
@@ -47,6 +57,29 @@ pub struct ConsistencyBench {
     /// (they should come from the targets of that consensus for the same views).
     #[arg(long, value_name = "DIR|FILE", requires = "predictions")]
     pub guided: Option<PathBuf>,
+    /// Run this predictor on the scene's photos instead of reading predictions: the unguided
+    /// pass once per view, then for every subset the consensus of its views and the guided pass
+    /// of those views by that consensus (the whole method per subset). `pixel` needs no
+    /// download; the others take --weights.
+    #[arg(long, value_enum, conflicts_with = "predictions")]
+    pub model: Option<super::predict::Model>,
+    /// The model folder or Hub id (default: the model's own; pixel: the embedded model).
+    #[arg(long, value_name = "DIR|HUB_ID", requires = "model")]
+    pub weights: Option<String>,
+    /// DDIM steps (default: the paper's setting of the model).
+    #[arg(long, requires = "model")]
+    pub steps: Option<usize>,
+    /// Processing resolution (default: the paper's setting of the model).
+    #[arg(long, requires = "model")]
+    pub resolution: Option<i64>,
+    /// Seed of the per-view noise of both passes.
+    #[arg(long, default_value_t = 0)]
+    pub noise_seed: u64,
+    /// cpu, cuda, cuda:N or auto.
+    #[arg(long, default_value = "auto")]
+    pub device: String,
+    #[command(flatten)]
+    pub guide: super::guide::GuideArgs,
     /// Writes `consistency.md`, `.json`, `.png` and `.svg` here.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -158,6 +191,10 @@ struct SubsetResult {
     #[serde(skip_serializing_if = "Option::is_none")]
     guided: Option<ConsistencyReport>,
     consensus_error: BTreeMap<String, ErrorScore>,
+    /// Quality of the input predictions against the truth, over the subset's views.
+    input_quality: Quality,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    guided_quality: Option<Quality>,
 }
 
 /// Mean and std over subsets.
@@ -195,17 +232,132 @@ struct Row {
     #[serde(skip_serializing_if = "Option::is_none")]
     guided_mad: Option<Stat>,
     consensus_error: Stat,
+    /// Against the truth: albedo PSNR (dB), roughness / metallic RMSE.
+    input_quality: Stat,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    guided_quality: Option<Stat>,
+    /// Albedo SSIM (albedo rows only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    input_ssim: Option<Stat>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    guided_ssim: Option<Stat>,
+}
+
+/// The quality figure of a modality: albedo PSNR, roughness / metallic RMSE.
+fn quality_of(q: &Quality, m: Modality) -> Option<f64> {
+    match m {
+        Modality::Albedo => q.albedo_psnr,
+        Modality::Roughness => q.roughness_rmse,
+        Modality::Metallic => q.metallic_rmse,
+    }
 }
 
 #[derive(Serialize)]
 struct Report {
     scene: String,
     predictor: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    model: Option<ModelRun>,
     simulated: Option<SimulatedConfig>,
     perturbation: Perturbation,
     consensus: consensus::ConsensusConfig,
     rows: Vec<Row>,
     runs: BTreeMap<String, Vec<SubsetResult>>,
+}
+
+/// The settings of a predictor run by the benchmark.
+#[derive(Serialize)]
+struct ModelRun {
+    model: &'static str,
+    weights: String,
+    steps: usize,
+    resolution: i64,
+    noise_seed: u64,
+    optimizer: String,
+    lr: f64,
+    guide_from: f64,
+    grad_through_unet: bool,
+    seconds_unguided: f64,
+    seconds_guided: f64,
+    guided_views: usize,
+}
+
+/// A predictor the benchmark runs itself.
+struct Runner {
+    model: Predictor,
+    images: Vec<InputImage>,
+    opts: PredictorOptions,
+    guidance: GuidanceConfig,
+    noise_seed: u64,
+    seconds_guided: f64,
+    guided_views: usize,
+}
+
+impl Runner {
+    fn load(a: &ConsistencyBench, model: super::predict::Model, scene: &Scene) -> Result<Self> {
+        let kind = model.kind();
+        let device = parse_device(&a.device)?;
+        let root = match (&a.weights, kind.hub_id()) {
+            (None, None) => geoid_models::pipelines::pixel::embedded_root()?,
+            (w, id) => hub::resolve(
+                w.as_deref().or(id).unwrap_or_default(),
+                &kind.needed_files(),
+            )?,
+        };
+        let predictor = Predictor::load(kind, &root, device, Precision::F32, None)?;
+        let listed = list_images(&scene.dir.join("images"))?;
+        let images = scene
+            .views
+            .iter()
+            .map(|v| {
+                listed
+                    .iter()
+                    .find(|i| i.name == v.name)
+                    .cloned()
+                    .with_context(|| format!("the scene has no image of view {}", v.name))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let opts = PredictorOptions {
+            steps: Some(a.steps.unwrap_or(kind.paper_steps())),
+            resolution: Some(a.resolution.unwrap_or(kind.paper_resolution())),
+            ensemble: 1,
+            batch_size: 1,
+            aovs: Vec::new(),
+        };
+        Ok(Self {
+            model: predictor,
+            images,
+            opts,
+            guidance: a.guide.config(kind)?,
+            noise_seed: a.noise_seed,
+            seconds_guided: 0.0,
+            guided_views: 0,
+        })
+    }
+
+    /// The unguided predictions of every view of the scene.
+    fn predict(&self, scene: &Scene) -> Result<Predictions> {
+        let mut noise = NoiseSource::Seeded(self.noise_seed);
+        let pb = bar(self.images.len() as u64, "unguided pass");
+        let out = self
+            .model
+            .predict(&self.images, &self.opts, &mut noise, |_| pb.inc(1))?;
+        pb.finish_and_clear();
+        Ok(out.predictions.matched_to(&scene.views, &scene.dir)?)
+    }
+
+    /// The guided predictions of the views of `c` (the subset `idx`).
+    fn guide(&mut self, c: &Consensus, idx: &[usize]) -> Result<Predictions> {
+        let t = Instant::now();
+        let mut noise = NoiseSource::Seeded(self.noise_seed);
+        let images: Vec<InputImage> = idx.iter().map(|&i| self.images[i].clone()).collect();
+        let (out, _) =
+            self.model
+                .guide(&images, c, &self.opts, &self.guidance, &mut noise, |_| {})?;
+        self.seconds_guided += t.elapsed().as_secs_f64();
+        self.guided_views += idx.len();
+        Ok(out.predictions)
+    }
 }
 
 /// The seeded subsets of `v` of `total` views.
@@ -237,13 +389,17 @@ pub fn run(a: ConsistencyBench) -> Result<()> {
         );
     }
     let sim = a.simulated.config();
-    let (input, predictor) = match &a.predictions {
-        Some(p) => (read_over(&scene, p)?, p.display().to_string()),
-        None => (
+    let mut runner = a.model.map(|m| Runner::load(&a, m, &scene)).transpose()?;
+    let t_unguided = Instant::now();
+    let (input, predictor) = match (&a.predictions, &runner) {
+        (Some(p), _) => (read_over(&scene, p)?, p.display().to_string()),
+        (None, Some(r)) => (r.predict(&scene)?, r.model.kind().name().to_string()),
+        (None, None) => (
             sim.predict(&scene)?,
             "simulated predictor (not a model)".to_string(),
         ),
     };
+    let seconds_unguided = t_unguided.elapsed().as_secs_f64();
     let guided = a
         .guided
         .as_deref()
@@ -253,14 +409,17 @@ pub fn run(a: ConsistencyBench) -> Result<()> {
     let config = a.settings.config();
     let true_geo = scene.geometry();
     let perturbed = perturbation.apply(&true_geo)?;
-    let geometries: [(&'static str, &Geometry); 2] =
-        [("true", &true_geo), ("perturbed", &perturbed)];
+    let geometries: Vec<(&'static str, &Geometry)> =
+        [("true", &true_geo), ("perturbed", &perturbed)]
+            .into_iter()
+            .filter(|(name, _)| a.geometry == "both" || a.geometry == *name)
+            .collect();
     let plan: Vec<(usize, Vec<Vec<usize>>)> = a
         .views
         .iter()
         .map(|&v| (v, subsets(total, v, a.subsets, a.seed)))
         .collect();
-    let jobs: usize = plan.iter().map(|(_, s)| s.len()).sum::<usize>() * 2;
+    let jobs: usize = plan.iter().map(|(_, s)| s.len()).sum::<usize>() * geometries.len();
     let pb = bar(jobs as u64, "bench consistency");
     let mut rows = Vec::new();
     let mut runs = BTreeMap::new();
@@ -272,7 +431,12 @@ pub fn run(a: ConsistencyBench) -> Result<()> {
                 let c = consensus::run(geo.select(idx), &preds, &config).with_context(|| {
                     format!("consensus of {v} views on the {geo_name} geometry")
                 })?;
-                results.push(score(&c, &preds, guided.as_ref(), &scene, idx)?);
+                let guided_here = match (&mut runner, &guided) {
+                    (Some(r), _) => Some(r.guide(&c, idx)?),
+                    (None, Some(g)) => Some(select_predictions(g, idx)),
+                    (None, None) => None,
+                };
+                results.push(score(&c, &preds, guided_here.as_ref(), &scene, idx)?);
                 pb.inc(1);
             }
             for m in Modality::ALL {
@@ -281,6 +445,8 @@ pub fn run(a: ConsistencyBench) -> Result<()> {
                     stat(&results.iter().filter_map(f).collect::<Vec<_>>())
                 };
                 let mad = |r: &ConsistencyReport| r.modalities.get(name).map(|s| s.mad);
+                let has_guided = results.iter().any(|r| r.guided.is_some());
+                let albedo = m == Modality::Albedo;
                 rows.push(Row {
                     geometry: geo_name,
                     views: *v,
@@ -288,19 +454,42 @@ pub fn run(a: ConsistencyBench) -> Result<()> {
                     modality: name,
                     input_mad: col(&|r| mad(&r.input)),
                     written_mad: col(&|r| mad(&r.written)),
-                    guided_mad: guided
-                        .as_ref()
-                        .map(|_| col(&|r| r.guided.as_ref().and_then(mad))),
+                    guided_mad: has_guided.then(|| col(&|r| r.guided.as_ref().and_then(mad))),
                     consensus_error: col(&|r| r.consensus_error.get(name).map(|e| e.mean)),
+                    input_quality: col(&|r| quality_of(&r.input_quality, m)),
+                    guided_quality: has_guided.then(|| {
+                        col(&|r| r.guided_quality.as_ref().and_then(|q| quality_of(q, m)))
+                    }),
+                    input_ssim: albedo.then(|| col(&|r| r.input_quality.albedo_ssim)),
+                    guided_ssim: (albedo && has_guided)
+                        .then(|| col(&|r| r.guided_quality.as_ref().and_then(|q| q.albedo_ssim))),
                 });
             }
             runs.insert(format!("{geo_name}/{v}"), results);
         }
     }
     pb.finish_and_clear();
+    let model = runner.as_ref().map(|r| ModelRun {
+        model: r.model.kind().name(),
+        weights: a
+            .weights
+            .clone()
+            .unwrap_or_else(|| r.model.kind().hub_id().unwrap_or("embedded").to_string()),
+        steps: r.opts.steps.unwrap_or_default(),
+        resolution: r.opts.resolution.unwrap_or_default(),
+        noise_seed: r.noise_seed,
+        optimizer: format!("{:?}", r.guidance.optimizer),
+        lr: r.guidance.lr,
+        guide_from: r.guidance.guide_from,
+        grad_through_unet: r.guidance.grad_through_unet,
+        seconds_unguided,
+        seconds_guided: r.seconds_guided,
+        guided_views: r.guided_views,
+    });
     let report = Report {
         scene: a.scene.display().to_string(),
         predictor,
+        model,
         simulated: a.predictions.is_none().then_some(sim),
         perturbation,
         consensus: config,
@@ -335,28 +524,36 @@ fn score(
         input: consistency(c, preds, VoxelSet::Heldout)?,
         written: consistency(c, &with_targets(c, preds)?, VoxelSet::Heldout)?,
         guided: guided
-            .map(|g| consistency(c, &select_predictions(g, idx), VoxelSet::Heldout))
+            .map(|g| consistency(c, g, VoxelSet::Heldout))
             .transpose()?,
         consensus_error: consensus_error(c, &truth)?,
+        input_quality: quality(preds, &truth)?,
+        guided_quality: guided.map(|g| quality(g, &truth)).transpose()?,
     })
 }
 
 fn markdown(r: &Report) -> String {
     let guided = r.rows.iter().any(|row| row.guided_mad.is_some());
     let mut s = format!(
-        "Scene `{}`, predictions: {}. Held-out MAD (mean +- std over subsets); consensus error = mean |s_v - truth| over voxels.\n\n",
+        "Scene `{}`, predictions: {}. Held-out MAD (mean +- std over subsets); consensus error = mean |s_v - truth| over voxels; quality against the truth over the subset's views: albedo PSNR (dB) and SSIM, roughness / metallic RMSE.\n\n",
         r.scene, r.predictor
     );
     s += "| geometry | views | subsets | modality | input MAD | written MAD |";
     if guided {
         s += " guided MAD |";
     }
-    s += " consensus error |\n|---|---:|---:|---|---:|---:|";
+    s += " consensus error | input PSNR / RMSE |";
     if guided {
-        s += "---:|";
+        s += " guided PSNR / RMSE |";
     }
-    s += "---:|\n";
+    s += " input SSIM |";
+    if guided {
+        s += " guided SSIM |";
+    }
+    let cols = if guided { 12 } else { 9 };
+    s += &format!("\n|---|---:|---:|---|{}\n", "---:|".repeat(cols - 4));
     let f = |x: Stat| format!("{:.4} +- {:.4}", x.mean, x.std);
+    let q = |x: Option<Stat>| x.map_or("".to_string(), f);
     for row in &r.rows {
         s += &format!(
             "| {} | {} | {} | {} | {} | {} |",
@@ -367,10 +564,18 @@ fn markdown(r: &Report) -> String {
             f(row.input_mad),
             f(row.written_mad)
         );
-        if let Some(g) = row.guided_mad {
-            s += &format!(" {} |", f(g));
+        if guided {
+            s += &format!(" {} |", q(row.guided_mad));
         }
-        s += &format!(" {} |\n", f(row.consensus_error));
+        s += &format!(" {} | {} |", f(row.consensus_error), f(row.input_quality));
+        if guided {
+            s += &format!(" {} |", q(row.guided_quality));
+        }
+        s += &format!(" {} |", q(row.input_ssim));
+        if guided {
+            s += &format!(" {} |", q(row.guided_ssim));
+        }
+        s += "\n";
     }
     s
 }

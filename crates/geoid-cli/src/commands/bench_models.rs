@@ -198,10 +198,17 @@ struct GuidanceRow {
 pub fn guidance(a: GuidanceBench) -> Result<()> {
     use geoid_models::guidance::{guided_sample, GuidanceConfig, ViewTargets};
     use geoid_models::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions};
+    use geoid_models::pipelines::pixel::{PixelGuided, PixelIid, PREDICTION_CHANNELS};
     use geoid_models::pipelines::rgbx::{Aov, RgbX, RgbXGuided};
 
     if a.runs == 0 || a.size % 8 != 0 || a.size <= 0 {
         bail!("--runs must be at least 1 and --size a positive multiple of 8");
+    }
+    if a.size > 256 && a.model.kind() == PredictorKind::Pixel {
+        tracing::warn!(
+            "the pixel model was trained at 96 px; {} px times it far from its use",
+            a.size
+        );
     }
     let device = parse_device(&a.device)?;
     let precision = Precision::parse(&a.precision)?;
@@ -212,12 +219,20 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
     let model = match kind {
         PredictorKind::Marigold => Predictor::Marigold(Marigold::random(device, precision)?),
         PredictorKind::RgbX => Predictor::RgbX(RgbX::random(device, precision)?),
+        PredictorKind::Pixel => Predictor::Pixel(PixelIid::load(
+            &geoid_models::pipelines::pixel::embedded_root()?,
+            device,
+            precision,
+        )?),
     };
     // Marigold's joint pass is pulled by all three modalities, RGB<->X's albedo pass by albedo.
     let (scheduler, channels, targets_channels): (_, i64, &[i64]) = match &model {
         Predictor::Marigold(m) => (m.scheduler(steps)?, m.prediction_channels(), &[3, 1, 1]),
         Predictor::RgbX(m) => (m.scheduler(steps)?, m.latent_channels(), &[3]),
+        Predictor::Pixel(m) => (m.scheduler(steps)?, PREDICTION_CHANNELS, &[3, 1, 1]),
     };
+    // The pixel model has no VAE: its prediction is as large as the image.
+    let factor = if kind == PredictorKind::Pixel { 1 } else { 8 };
     let cfg = GuidanceConfig {
         grad_through_unet: a.grad_through_unet,
         ..GuidanceConfig::paper(kind.paper_lr())
@@ -226,7 +241,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
     let (mut unguided, mut guided) = (Vec::new(), Vec::new());
     for run in 0..a.runs {
         let image = Tensor::rand([1, 3, a.size, a.size], cpu);
-        let l = a.size / 8;
+        let l = a.size / factor;
         let noise = Tensor::randn([1, channels, l, l], cpu);
         let targets = vec![targets_channels
             .iter()
@@ -286,6 +301,24 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
                 sync(device);
                 (u, t.elapsed().as_secs_f64())
             }
+            Predictor::Pixel(m) => {
+                let t = Instant::now();
+                let (input, grid) = m.image_input(&image, a.size)?;
+                let x = m.sample(&input, &x_t, &scheduler)?;
+                drop(m.finish(&m.decode(&x), grid, (a.size, a.size))?);
+                sync(device);
+                let u = t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                let (input, grid) = m.image_input(&image, a.size)?;
+                let gm = PixelGuided {
+                    model: m,
+                    image: input,
+                };
+                let (x, _) = guided_sample(&gm, &scheduler, &x_t, &targets, &cfg)?;
+                drop(m.finish(&m.decode(&x.detach()), grid, (a.size, a.size))?);
+                sync(device);
+                (u, t.elapsed().as_secs_f64())
+            }
         };
         unguided.push(u);
         guided.push(g);
@@ -296,7 +329,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
         model: kind.name(),
         lr: cfg.lr,
         size: a.size,
-        latent: a.size / 8,
+        latent: a.size / factor,
         steps,
         targets_per_modality: a.targets,
         precision: a.precision.clone(),
@@ -315,7 +348,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
         if kind == PredictorKind::RgbX { " and modality" } else { "" },
         mg / mu,
         row.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}")),
-        l = a.size / 8
+        l = a.size / factor
     );
     if let Some(path) = &a.json {
         write_json(path, &row)?;

@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use geoid_core::consensus::confidence::ConfMode;
 use geoid_core::consensus::targets::TargetForm;
-use geoid_core::consensus::{self, file, ConsensusConfig};
+use geoid_core::consensus::{self, file, ConsensusConfig, Estimator};
 
 use crate::inputs::{check_output, peak_rss_bytes, read_geometry, read_predictions};
 use crate::progress::spinner;
@@ -79,6 +79,10 @@ pub struct Settings {
     /// target per visible voxel at its sub-pixel projection (the literal reading).
     #[arg(long, default_value = "pixel", value_name = "FORM")]
     pub targets: TargetForm,
+    /// Voxel estimator: `median` (eq. 1: weighted median, 1.4826 x MAD) or `mean` (weighted
+    /// mean and std, the paper's ablation). `--outlier-k inf` turns outlier rejection off.
+    #[arg(long, default_value = "median", value_name = "EST")]
+    pub estimator: Estimator,
 }
 
 impl Settings {
@@ -97,6 +101,7 @@ impl Settings {
             sigma_floor: self.sigma_floor,
             nn_samples: self.nn_samples,
             targets: self.targets,
+            estimator: self.estimator,
         }
     }
 }

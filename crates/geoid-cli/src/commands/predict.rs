@@ -13,7 +13,7 @@ use geoid_models::hub;
 use geoid_models::pipelines::noise::NoiseFile;
 use geoid_models::pipelines::rgbx::Aov;
 use geoid_models::predict::{list_images, InputImage, NoiseSource, PredictOutput};
-use geoid_models::predictor::{Predictor, PredictorKind, PredictorOptions, PAPER_RESOLUTION};
+use geoid_models::predictor::{Predictor, PredictorKind, PredictorOptions};
 use serde::Serialize;
 
 use crate::inputs::{check_output, write_json};
@@ -28,6 +28,9 @@ pub enum Model {
     MarigoldIidAppearance,
     /// RGB<->X (zheng95z/rgb-to-x): one text-conditioned pass per modality (--modalities).
     Rgbx,
+    /// geoid's small pixel-space model (2 M parameters, 96 px), trained on procedural renders
+    /// and embedded in the binary: the whole method with no download, in seconds on a CPU.
+    Pixel,
 }
 
 impl Model {
@@ -36,6 +39,7 @@ impl Model {
         match self {
             Model::MarigoldIidAppearance => PredictorKind::Marigold,
             Model::Rgbx => PredictorKind::RgbX,
+            Model::Pixel => PredictorKind::Pixel,
         }
     }
 }
@@ -48,7 +52,8 @@ pub struct ModelArgs {
     pub model: Model,
     /// A local folder in the diffusers layout, or a Hugging Face id resolved through the
     /// Hugging Face cache (HF_HOME, HF_HUB_CACHE; downloaded unless HF_HUB_OFFLINE is set).
-    /// Default: the model's own id (prs-eth/marigold-iid-appearance-v1-1, zheng95z/rgb-to-x).
+    /// Default: the model's own id (prs-eth/marigold-iid-appearance-v1-1, zheng95z/rgb-to-x),
+    /// or for --model pixel the embedded model (a folder from `geoid train` replaces it).
     #[arg(long, value_name = "DIR|HUB_ID")]
     pub weights: Option<String>,
     /// Prefer `*.<VARIANT>.safetensors` weights (e.g. fp16) where the folder has them.
@@ -110,16 +115,29 @@ impl ModelArgs {
         self.model.kind()
     }
 
-    /// The weights asked for, or the model's Hub id.
+    /// The weights asked for, the model's Hub id, or `embedded`.
     pub fn weights(&self) -> &str {
-        self.weights.as_deref().unwrap_or(self.kind().hub_id())
+        self.weights
+            .as_deref()
+            .unwrap_or(self.kind().hub_id().unwrap_or("embedded"))
+    }
+
+    /// The model folder: --weights (a folder or a Hub id), else the model's Hub id, else the
+    /// embedded model unpacked.
+    pub fn root(&self) -> Result<PathBuf> {
+        let kind = self.kind();
+        match (&self.weights, kind.hub_id()) {
+            (None, None) => Ok(geoid_models::pipelines::pixel::embedded_root()?),
+            _ => hub::resolve(self.weights(), &kind.needed_files())
+                .with_context(|| format!("finding the {} weights", kind.name())),
+        }
     }
 
     /// The steps and resolution of the paper's runs of this predictor, unless overridden.
     pub fn paper_steps_and_resolution(&self) -> (usize, i64) {
         (
             self.steps.unwrap_or(self.kind().paper_steps()),
-            self.resolution.unwrap_or(PAPER_RESOLUTION),
+            self.resolution.unwrap_or(self.kind().paper_resolution()),
         )
     }
 
@@ -135,8 +153,8 @@ impl ModelArgs {
         let aovs = match (&self.modalities, kind) {
             (None, _) => Vec::new(),
             (Some(list), PredictorKind::RgbX) => Aov::parse_list(list)?,
-            (Some(_), PredictorKind::Marigold) => {
-                bail!("--modalities is RGB<->X's (--model rgbx); Marigold predicts albedo, roughness and metallic together")
+            (Some(_), PredictorKind::Marigold | PredictorKind::Pixel) => {
+                bail!("--modalities is RGB<->X's (--model rgbx); Marigold and the pixel model predict albedo, roughness and metallic together")
             }
         };
         if paper && !aovs.is_empty() && aovs.iter().all(|a| a.modality().is_none()) {
@@ -172,8 +190,7 @@ impl ModelArgs {
         };
         let t0 = Instant::now();
         let kind = self.kind();
-        let root = hub::resolve(self.weights(), &kind.needed_files())
-            .with_context(|| format!("finding the {} weights", kind.name()))?;
+        let root = self.root()?;
         tracing::info!("loading {} onto {device:?} ({precision:?})", root.display());
         let model = Predictor::load(kind, &root, device, precision, self.variant.as_deref())?;
         Ok(Loaded {

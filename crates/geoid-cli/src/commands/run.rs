@@ -13,7 +13,6 @@ use geoid_core::evaluation::consistency::{consistency, VoxelSet};
 use geoid_core::geometry::{self, Geometry};
 use geoid_core::io::manifest::{Fingerprint, Manifest};
 use geoid_core::rng::SplitMix64;
-use geoid_models::hub;
 use geoid_models::pipelines::vggt::{weights_file, VGGT_1B};
 use geoid_models::predict::{list_images, InputImage};
 use serde::Serialize;
@@ -233,7 +232,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     // The model's own files (configs and weights), not whatever else its folder holds (the
     // cached text embedding is written there on first use).
-    let root = hub::resolve(a.model.weights(), &kind.needed_files())?;
+    let root = a.model.root()?;
     for alternatives in kind.needed_files() {
         for f in alternatives
             .iter()

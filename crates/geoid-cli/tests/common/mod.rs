@@ -84,3 +84,29 @@ pub fn small_scene(d: &Path) {
         "--photos",
     ]);
 }
+
+/// The committed tabletop scene.
+pub fn tabletop() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/scenes/tabletop")
+}
+
+/// A copy of the tabletop scene reduced to its first `n` views (name order).
+pub fn tabletop_subset(dir: &Path, n: usize) -> PathBuf {
+    let out = dir.join("scene");
+    copy_dir(&tabletop(), &out);
+    let cams: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cameras.json")).unwrap()).unwrap();
+    let dropped: Vec<String> = cams.keys().skip(n).cloned().collect();
+    let kept: serde_json::Map<String, serde_json::Value> = cams.into_iter().take(n).collect();
+    std::fs::write(
+        out.join("cameras.json"),
+        serde_json::to_string(&kept).unwrap(),
+    )
+    .unwrap();
+    for name in dropped {
+        std::fs::remove_file(out.join("images").join(format!("{name}.png"))).unwrap();
+        std::fs::remove_file(out.join("depth").join(format!("{name}.png"))).unwrap();
+        std::fs::remove_dir_all(out.join("gt").join(&name)).unwrap();
+    }
+    out
+}

@@ -28,7 +28,7 @@ use crate::map::Tap;
 use crate::predictions::{Modality, Predictions};
 use crate::rng::{hash_str, mix64};
 use confidence::{ConfMode, TAU_C};
-use robust::{scaled_mad, weighted_median};
+use robust::{scaled_mad, weighted_mean_std, weighted_median};
 use targets::{
     is_outlier, observation_weight, outlier_band, target_weight, TargetForm, OUTLIER_K, SIGMA_FLOOR,
 };
@@ -67,6 +67,30 @@ pub struct ConsensusConfig {
     pub nn_samples: usize,
     /// Target representation.
     pub targets: TargetForm,
+    /// Estimator of a voxel's consensus and spread.
+    pub estimator: Estimator,
+}
+
+/// How a voxel's observations become its consensus value and spread.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Estimator {
+    /// Eq. 1: weighted median and 1.4826 x MAD (the paper's).
+    #[default]
+    Median,
+    /// Weighted mean and weighted standard deviation (the paper's table 3 ablation).
+    Mean,
+}
+
+impl std::str::FromStr for Estimator {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "median" => Ok(Estimator::Median),
+            "mean" => Ok(Estimator::Mean),
+            _ => Err(format!("unknown estimator `{s}` (median, mean)")),
+        }
+    }
 }
 
 impl Default for ConsensusConfig {
@@ -84,6 +108,7 @@ impl Default for ConsensusConfig {
             sigma_floor: SIGMA_FLOOR,
             nn_samples: NN_SAMPLES,
             targets: TargetForm::Pixel,
+            estimator: Estimator::Median,
         }
     }
 }
@@ -232,6 +257,9 @@ pub struct Summary {
     pub off_grid_pairs: usize,
     /// Target form.
     pub target_form: Option<TargetForm>,
+    /// Voxel estimator (absent in files written before it was an option: the median).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<Estimator>,
     /// Targets per modality.
     pub targets: BTreeMap<String, TargetCounts>,
     /// Wall time per stage.
@@ -319,8 +347,9 @@ pub fn check_config(c: &ConsensusConfig) -> Result<()> {
     if !(c.eps.is_finite() && c.eps > 0.0) {
         return bad("--eps must be a positive number");
     }
-    if !(c.outlier_k.is_finite() && c.outlier_k > 0.0) {
-        return bad("--outlier-k must be a positive number");
+    // Infinity is allowed: no outlier rejection (the paper's ablation).
+    if c.outlier_k.is_nan() || c.outlier_k <= 0.0 {
+        return bad("--outlier-k must be a positive number (inf: no outlier rejection)");
     }
     if !(c.sigma_floor.is_finite() && c.sigma_floor > 0.0) {
         return bad("--sigma-floor must be a positive number");
@@ -374,6 +403,7 @@ pub fn run_with_progress(
         views: s,
         points_in: s * geometry.pixels_per_view(),
         target_form: Some(config.targets),
+        estimator: Some(config.estimator),
         ..Default::default()
     };
 
@@ -462,8 +492,15 @@ pub fn run_with_progress(
 
     progress("weighted medians and MADs");
     let t = Instant::now();
-    let modality_consensus =
-        voxel_consensus(&geo_views, geo_width, predictions, &obs, &vox, &modalities);
+    let modality_consensus = voxel_consensus(
+        &geo_views,
+        geo_width,
+        predictions,
+        &obs,
+        &vox,
+        &modalities,
+        config.estimator,
+    );
     drop(obs);
     summary.seconds.consensus = t.elapsed().as_secs_f64();
 
@@ -709,7 +746,8 @@ fn sample_observations(
 }
 
 /// Eq. 1 for every modality at once: weighted median and scaled MAD per channel over each
-/// voxel's observations (their samples from [`sample_observations`]).
+/// voxel's observations (their samples from [`sample_observations`]), or with
+/// [`Estimator::Mean`] the weighted mean and std.
 fn voxel_consensus(
     geo_views: &[ViewGrid],
     geo_width: usize,
@@ -717,6 +755,7 @@ fn voxel_consensus(
     obs: &Observations,
     vox: &voxels::Voxels,
     modalities: &[Modality],
+    estimator: Estimator,
 ) -> Vec<ModalityConsensus> {
     let maps: Vec<&[crate::map::Map]> = modalities
         .iter()
@@ -756,9 +795,15 @@ fn voxel_consensus(
                             col.push(y);
                         }
                     }
-                    let s = weighted_median(pairs).unwrap_or(f32::NAN);
+                    let (s, spread) = match estimator {
+                        Estimator::Median => {
+                            let s = weighted_median(pairs).unwrap_or(f32::NAN);
+                            (s, scaled_mad(col, s, scratch))
+                        }
+                        Estimator::Mean => weighted_mean_std(pairs).unwrap_or((f32::NAN, 0.0)),
+                    };
                     value[ch] = s;
-                    sigma[ch] = scaled_mad(col, s, scratch);
+                    sigma[ch] = spread;
                 }
             },
         );

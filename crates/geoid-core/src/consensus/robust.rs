@@ -67,9 +67,48 @@ pub fn mad(values: &[f32], scratch: &mut Vec<f32>) -> Option<f32> {
     median(scratch)
 }
 
+/// Weighted mean and weighted standard deviation (population form, weights as frequencies):
+/// the non-robust estimators the paper's ablation puts in place of eq. 1. Non-positive
+/// weights count as zero; when every weight is zero the plain mean and std are returned.
+/// Returns `None` for an empty slice.
+pub fn weighted_mean_std(items: &[(f32, f32)]) -> Option<(f32, f32)> {
+    if items.is_empty() {
+        return None;
+    }
+    let total: f64 = items.iter().map(|x| x.1.max(0.0) as f64).sum();
+    let w = |x: &(f32, f32)| {
+        if total > 0.0 {
+            x.1.max(0.0) as f64
+        } else {
+            1.0
+        }
+    };
+    let norm: f64 = items.iter().map(w).sum();
+    let mean = items.iter().map(|x| w(x) * x.0 as f64).sum::<f64>() / norm;
+    let var = items
+        .iter()
+        .map(|x| w(x) * (x.0 as f64 - mean).powi(2))
+        .sum::<f64>()
+        / norm;
+    Some((mean as f32, var.sqrt() as f32))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn weighted_mean_and_std_by_hand() {
+        // Values 1, 2, 4 with weights 1, 1, 2: mean (1 + 2 + 8) / 4 = 2.75; variance
+        // (1.75^2 + 0.75^2 + 2 * 1.25^2) / 4 = (3.0625 + 0.5625 + 3.125) / 4 = 1.6875.
+        let (m, s) = weighted_mean_std(&[(1.0, 1.0), (2.0, 1.0), (4.0, 2.0)]).unwrap();
+        assert!((m - 2.75).abs() < 1e-6, "{m}");
+        assert!((s - 1.6875f32.sqrt()).abs() < 1e-6, "{s}");
+        // All weights zero: the plain mean 2, std sqrt(2/3).
+        let (m, s) = weighted_mean_std(&[(1.0, 0.0), (3.0, 0.0)]).unwrap();
+        assert_eq!((m, s), (2.0, 1.0));
+        assert_eq!(weighted_mean_std(&[]), None);
+    }
 
     #[test]
     fn weighted_median_by_hand() {

@@ -66,6 +66,52 @@ pub fn unpad(x: &Tensor, (ph, pw): (i64, i64)) -> Tensor {
     x.narrow(-2, 0, h - ph).narrow(-1, 0, w - pw)
 }
 
+/// The grid an H x W image is processed on: resized so the longer side is `resolution` (0
+/// keeps the size), then padded (bottom, right) to a multiple of `factor`. Returns (resized,
+/// padding).
+pub fn processing_size(
+    h: i64,
+    w: i64,
+    resolution: i64,
+    factor: i64,
+) -> Result<((i64, i64), (i64, i64))> {
+    let resized = if resolution > 0 {
+        max_edge_size(h, w, resolution)?
+    } else {
+        (h, w)
+    };
+    let padding = (
+        (factor - resized.0 % factor) % factor,
+        (factor - resized.1 % factor) % factor,
+    );
+    Ok((resized, padding))
+}
+
+/// `images` [N, 3, H, W] in [0, 1] on `device` as the networks take them: [-1, 1], resized
+/// (antialiased) to `resized`, padded by replication to a multiple of `factor`, f32.
+pub fn to_network_input(
+    images: &Tensor,
+    device: tch::Device,
+    resized: (i64, i64),
+    factor: i64,
+) -> Result<Tensor> {
+    let s = images.size();
+    let x = images.to_device(device).to_kind(tch::Kind::Float) * 2.0 - 1.0;
+    let x = if resized != (s[2], s[3]) {
+        resize_antialias(&x, resized.0, resized.1)?
+    } else {
+        x
+    };
+    Ok(pad_to_multiple(&x, factor)?.0)
+}
+
+/// sRGB decoding (IEC 61966-2-1) of values in [0, 1], differentiable.
+pub fn srgb_to_linear(x: &Tensor) -> Tensor {
+    let low = x / 12.92;
+    let high = ((x + 0.055) / 1.055).clamp_min(0.0).pow_tensor_scalar(2.4);
+    low.where_self(&x.le(0.04045), &high)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

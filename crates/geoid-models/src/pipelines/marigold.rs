@@ -11,7 +11,7 @@ use tch::{Device, Kind, Tensor};
 
 use super::components::{self, Loaded, DIFFUSERS_WEIGHTS, TRANSFORMERS_WEIGHTS};
 use super::image_ops::{
-    check_images, max_edge_size, pad_to_multiple, resize_antialias, resize_bilinear, unpad,
+    check_images, processing_size, resize_bilinear, srgb_to_linear, to_network_input, unpad,
 };
 use super::text_cache::empty_prompt_embedding;
 use crate::device::Precision;
@@ -222,13 +222,8 @@ impl Marigold {
 
     /// The processing grid of an H x W image at `resolution` (0: the input size).
     pub fn grid(&self, h: i64, w: i64, resolution: i64) -> Result<ProcessingGrid> {
-        let resized = if resolution > 0 {
-            max_edge_size(h, w, resolution)?
-        } else {
-            (h, w)
-        };
         let f = self.latent_factor();
-        let padding = ((f - resized.0 % f) % f, (f - resized.1 % f) % f);
+        let (resized, padding) = processing_size(h, w, resolution, f)?;
         Ok(ProcessingGrid {
             resized,
             padding,
@@ -266,14 +261,8 @@ impl Marigold {
     ) -> Result<(Tensor, ProcessingGrid)> {
         let (n, h, w) = check_images(images)?;
         let grid = self.grid(h, w, resolution)?;
-        let x = images.to_device(self.device).to_kind(Kind::Float) * 2.0 - 1.0;
-        let x = if grid.resized != (h, w) {
-            resize_antialias(&x, grid.resized.0, grid.resized.1)?
-        } else {
-            x
-        };
-        let (x, _) = pad_to_multiple(&x, self.latent_factor())?;
-        let x = x.to_kind(self.kind);
+        let x = to_network_input(images, self.device, grid.resized, self.latent_factor())?
+            .to_kind(self.kind);
         let scale = self.vae.model.config.scaling_factor;
         let batch = batch.max(1);
         let latents = tch::no_grad(|| {
@@ -412,13 +401,6 @@ pub struct MarigoldGuided<'a> {
     pub model: &'a Marigold,
     /// Image latents [B, 4, h, w].
     pub image_latent: Tensor,
-}
-
-/// sRGB decoding (IEC 61966-2-1), differentiable.
-fn srgb_to_linear(x: &Tensor) -> Tensor {
-    let low = x / 12.92;
-    let high = ((x + 0.055) / 1.055).clamp_min(0.0).pow_tensor_scalar(2.4);
-    low.where_self(&x.le(0.04045), &high)
 }
 
 impl GuidedModel for MarigoldGuided<'_> {

@@ -1,0 +1,400 @@
+//! geoid's own small intrinsic model: the UNet2DConditionModel of the Marigold port, a few
+//! million parameters, in pixel space. The photo (sRGB, [-1, 1]) is concatenated with the
+//! 5-channel prediction (albedo sRGB-encoded, roughness, metallicity, all in [-1, 1]); the
+//! sampler is Marigold v1.1's (v-prediction, zero terminal SNR, trailing DDIM). With no VAE
+//! the decoder is the identity followed by the output transform (clip, (x + 1) / 2, albedo to
+//! linear), so the guided sampler runs its decode step through the same [`GuidedModel`] trait
+//! as the latent models. Trained on procedural renders (`geoid train`), it is what lets the
+//! whole method run and be measured where no checkpoint can be downloaded.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tch::{Device, Kind, Tensor};
+
+use super::components::{self, Loaded, DIFFUSERS_WEIGHTS};
+use super::image_ops::{
+    check_images, processing_size, resize_bilinear, srgb_to_linear, to_network_input, unpad,
+};
+use crate::config::PerBlock;
+use crate::device::Precision;
+use crate::error::{Error, Result};
+use crate::guidance::GuidedModel;
+use crate::models::unet::{UNet2DConditionModel, UNetConfig};
+use crate::schedulers::{DdimConfig, DdimScheduler};
+
+/// `_class_name` of the model's `model_index.json`.
+pub const PIXEL_CLASS: &str = "GeoidPixelIntrinsicsPipeline";
+
+/// DDIM steps by default (the paper's Marigold setting).
+pub const DEFAULT_STEPS: usize = 10;
+
+/// Processing resolution by default: the training renders' 96 px.
+pub const DEFAULT_RESOLUTION: i64 = 96;
+
+/// Guidance learning rate by default (Adam; measured with `geoid bench consistency --model
+/// pixel`).
+pub const DEFAULT_LR: f64 = 0.05;
+
+/// Prediction channels: albedo (3), roughness, metallicity.
+pub const PREDICTION_CHANNELS: i64 = 5;
+
+/// Image channels concatenated in front of the prediction.
+pub const IMAGE_CHANNELS: i64 = 3;
+
+/// The architecture: three levels (24, 48, 96 channels), one resnet per level, attention only
+/// at the coarsest level and in the mid block (a 96 px view is 24 x 24 there), 8 -> 5 channels.
+/// The cross-attention sees a constant zero context (there is no text): its keys and values
+/// carry nothing, so the blocks act as self-attention + MLP, as in Marigold's empty-prompt use.
+pub fn unet_config() -> UNetConfig {
+    let s = |x: &str| x.to_string();
+    UNetConfig {
+        in_channels: IMAGE_CHANNELS + PREDICTION_CHANNELS,
+        out_channels: PREDICTION_CHANNELS,
+        down_block_types: vec![
+            s("DownBlock2D"),
+            s("DownBlock2D"),
+            s("CrossAttnDownBlock2D"),
+        ],
+        up_block_types: vec![s("CrossAttnUpBlock2D"), s("UpBlock2D"), s("UpBlock2D")],
+        block_out_channels: vec![24, 48, 96],
+        layers_per_block: PerBlock::All(1),
+        norm_num_groups: 8,
+        cross_attention_dim: PerBlock::All(CONTEXT_DIM),
+        attention_head_dim: PerBlock::All(4),
+        use_linear_projection: true,
+        ..UNetConfig::default()
+    }
+}
+
+/// Width of the (zero) cross-attention context.
+pub const CONTEXT_DIM: i64 = 16;
+
+/// The fields of `model_index.json` the pipeline reads and `geoid train` writes.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PixelIndex {
+    /// [`PIXEL_CLASS`].
+    #[serde(rename = "_class_name")]
+    pub class_name: String,
+    /// DDIM steps by default.
+    pub default_denoising_steps: usize,
+    /// Longer side of the processing grid by default (the training renders' scale).
+    pub default_processing_resolution: i64,
+}
+
+/// The processing grid of a batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PixelGrid {
+    /// Resized size (H, W) before padding.
+    pub resized: (i64, i64),
+    /// Padding (bottom, right) to a multiple of the UNet's factor.
+    pub padding: (i64, i64),
+}
+
+impl PixelGrid {
+    /// The padded size the UNet sees.
+    pub fn padded(&self) -> (i64, i64) {
+        (
+            self.resized.0 + self.padding.0,
+            self.resized.1 + self.padding.1,
+        )
+    }
+}
+
+/// A loaded pixel-space intrinsic model.
+#[derive(Debug)]
+pub struct PixelIid {
+    unet: Loaded<UNet2DConditionModel>,
+    scheduler: DdimConfig,
+    context: Tensor,
+    /// The model's default number of DDIM steps.
+    pub default_steps: usize,
+    /// The model's default processing resolution.
+    pub default_resolution: i64,
+    /// Where it was loaded from.
+    pub root: PathBuf,
+    device: Device,
+    kind: Kind,
+}
+
+/// The files the model folder must have.
+pub fn needed_files() -> Vec<Vec<String>> {
+    components::needed_files(&[
+        ("unet", "config.json", DIFFUSERS_WEIGHTS),
+        ("scheduler", "scheduler_config.json", ""),
+    ])
+}
+
+/// The zero context [1, 1, dim] of the cross-attention.
+pub fn zero_context(dim: i64, device: Device, kind: Kind) -> Tensor {
+    Tensor::zeros([1, 1, dim], (kind, device))
+}
+
+/// Resizing factor the UNet needs (2 per downsampler).
+pub fn size_factor(cfg: &UNetConfig) -> i64 {
+    1 << (cfg.block_out_channels.len() as i64 - 1)
+}
+
+impl PixelIid {
+    /// Loads the folder `root` (`model_index.json`, `unet/`, `scheduler/`).
+    pub fn load(root: &Path, device: Device, precision: Precision) -> Result<Self> {
+        let index_path = root.join("model_index.json");
+        let raw: serde_json::Value = crate::config::read_json(&index_path)?;
+        let class = raw["_class_name"].as_str().unwrap_or("");
+        if class != PIXEL_CLASS {
+            return Err(Error::format(
+                &index_path,
+                format!(
+                    "is a {} folder; --model pixel needs a {PIXEL_CLASS} (what `geoid train` writes)",
+                    if class.is_empty() { "non-diffusers" } else { class }
+                ),
+            ));
+        }
+        let index: PixelIndex = serde_json::from_value(raw)
+            .map_err(|e| Error::format(&index_path, format!("bad model index: {e}")))?;
+        let unet = components::unet(&root.join("unet"), None, device, precision)?;
+        let cfg = &unet.model.config;
+        if cfg.in_channels != IMAGE_CHANNELS + PREDICTION_CHANNELS
+            || cfg.out_channels != PREDICTION_CHANNELS
+        {
+            return Err(Error::format(
+                &root.join("unet").join("config.json"),
+                format!(
+                    "UNet {} -> {} channels; the pixel model needs {} -> {PREDICTION_CHANNELS} (image + albedo, roughness, metallicity)",
+                    cfg.in_channels,
+                    cfg.out_channels,
+                    IMAGE_CHANNELS + PREDICTION_CHANNELS
+                ),
+            ));
+        }
+        let dim =
+            cfg.cross_attention_dim
+                .get(0, cfg.block_out_channels.len(), "cross_attention_dim")?;
+        let scheduler =
+            DdimConfig::from_file(&root.join("scheduler").join("scheduler_config.json"))?;
+        Ok(Self {
+            unet,
+            scheduler,
+            context: zero_context(dim, device, precision.kind()),
+            default_steps: index.default_denoising_steps,
+            default_resolution: index.default_processing_resolution,
+            root: root.to_path_buf(),
+            device,
+            kind: precision.kind(),
+        })
+    }
+
+    /// The precision the UNet runs in.
+    pub fn kind(&self) -> Kind {
+        self.kind
+    }
+
+    /// The device it runs on.
+    pub fn device(&self) -> Device {
+        self.device
+    }
+
+    /// The processing grid of an H x W image at `resolution` (0: the input size).
+    pub fn grid(&self, h: i64, w: i64, resolution: i64) -> Result<PixelGrid> {
+        let (resized, padding) =
+            processing_size(h, w, resolution, size_factor(&self.unet.model.config))?;
+        Ok(PixelGrid { resized, padding })
+    }
+
+    /// `images` [N, 3, H, W] in [0, 1] (sRGB) on the processing grid: [-1, 1], resized
+    /// (antialiased) so the longer side is `resolution`, padded by replication.
+    pub fn image_input(&self, images: &Tensor, resolution: i64) -> Result<(Tensor, PixelGrid)> {
+        let (_, h, w) = check_images(images)?;
+        let grid = self.grid(h, w, resolution)?;
+        let f = size_factor(&self.unet.model.config);
+        let x = to_network_input(images, self.device, grid.resized, f)?;
+        Ok((x.to_kind(self.kind), grid))
+    }
+
+    /// A fresh scheduler set to `steps` steps.
+    pub fn scheduler(&self, steps: usize) -> Result<DdimScheduler> {
+        DdimScheduler::with_steps(self.scheduler.clone(), steps)
+    }
+
+    /// The UNet's output (v) for the prediction `x` [B, 5, H, W] next to `image` [B, 3, H, W].
+    pub fn unet_output(&self, image: &Tensor, x: &Tensor, t: i64) -> Tensor {
+        let b = x.size()[0];
+        let input = Tensor::cat(&[image, &x.to_kind(self.kind)], 1);
+        let context = self.context.expand([b, -1, -1], false);
+        let t = Tensor::from(t).to_device(self.device);
+        self.unet.model.forward(&input, &t, &context)
+    }
+
+    /// The output transform: [B, 5, H, W] in [0, 1] (albedo still sRGB-encoded).
+    /// Differentiable.
+    pub fn decode(&self, x: &Tensor) -> Tensor {
+        output_transform(x)
+    }
+
+    /// The full sampler from `noise` [B, 5, H, W] next to `image`.
+    pub fn sample(
+        &self,
+        image: &Tensor,
+        noise: &Tensor,
+        scheduler: &DdimScheduler,
+    ) -> Result<Tensor> {
+        tch::no_grad(|| {
+            let mut x = noise.to_device(self.device).to_kind(self.kind);
+            for &t in &scheduler.timesteps {
+                let out = self.unet_output(image, &x, t);
+                x = scheduler.step(&out, t, &x)?;
+            }
+            Ok(x)
+        })
+    }
+
+    /// Decoded maps [B, 5, H', W'] on the padded grid -> [B, 5, h, w] on the image's own
+    /// grid, on the CPU.
+    pub fn finish(&self, decoded: &Tensor, grid: PixelGrid, (h, w): (i64, i64)) -> Result<Tensor> {
+        let x = unpad(decoded, grid.padding);
+        let x = if grid.resized != (h, w) {
+            resize_bilinear(&x, h, w)?
+        } else {
+            x
+        };
+        Ok(x.to_device(Device::Cpu))
+    }
+}
+
+/// The trained model shipped inside the binary (`models/geoid-pixel-iid` in the repository,
+/// written by `geoid train`), as (path in the folder, bytes).
+const EMBEDDED: [(&str, &[u8]); 3] = [
+    (
+        "model_index.json",
+        include_bytes!("../../../../models/geoid-pixel-iid/model_index.json"),
+    ),
+    (
+        "unet/config.json",
+        include_bytes!("../../../../models/geoid-pixel-iid/unet/config.json"),
+    ),
+    (
+        "unet/diffusion_pytorch_model.safetensors",
+        include_bytes!(
+            "../../../../models/geoid-pixel-iid/unet/diffusion_pytorch_model.safetensors"
+        ),
+    ),
+];
+
+/// The scheduler config is the same for every pixel model; written, not embedded.
+const EMBEDDED_SCHEDULER: &str =
+    include_str!("../../../../models/geoid-pixel-iid/scheduler/scheduler_config.json");
+
+/// 64-bit FNV-1a: names the unpacked copy of the embedded model by its content.
+fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// Where unpacked copies of embedded models go: `$GEOID_CACHE`, else `$XDG_CACHE_HOME/geoid`,
+/// else `~/.cache/geoid`.
+pub fn cache_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("GEOID_CACHE") {
+        return PathBuf::from(d);
+    }
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(d).join("geoid");
+    }
+    std::env::var_os("HOME")
+        .map(|h| PathBuf::from(h).join(".cache").join("geoid"))
+        .unwrap_or_else(|| std::env::temp_dir().join("geoid"))
+}
+
+/// The embedded model as a folder the loader reads: unpacked once (atomically, file by file)
+/// to `<cache>/models/pixel-<content hash>` and reused after.
+pub fn embedded_root() -> Result<PathBuf> {
+    let mut h = 0xcbf2_9ce4_8422_2325;
+    for (name, bytes) in EMBEDDED {
+        h = fnv1a(bytes, fnv1a(name.as_bytes(), h));
+    }
+    h = fnv1a(EMBEDDED_SCHEDULER.as_bytes(), h);
+    let root = cache_dir().join("models").join(format!("pixel-{h:016x}"));
+    let files = EMBEDDED.iter().copied().chain([(
+        "scheduler/scheduler_config.json",
+        EMBEDDED_SCHEDULER.as_bytes(),
+    )]);
+    for (name, bytes) in files {
+        let path = root.join(name);
+        if path.is_file() {
+            continue;
+        }
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        }
+        geoid_core::io::atomic::write_bytes_atomic(&path, bytes)?;
+    }
+    Ok(root)
+}
+
+/// Clip to [-1, 1], then (x + 1) / 2, in f32. Differentiable.
+pub fn output_transform(x: &Tensor) -> Tensor {
+    ((x.clamp(-1.0, 1.0) + 1.0) / 2.0).to_kind(Kind::Float)
+}
+
+/// The linear albedo [B, 3], roughness and metallicity [B, 1] maps of decoded outputs.
+pub fn linear_maps(decoded: &Tensor) -> Vec<Tensor> {
+    vec![
+        srgb_to_linear(&decoded.narrow(1, 0, 3)),
+        decoded.narrow(1, 3, 1),
+        decoded.narrow(1, 4, 1),
+    ]
+}
+
+/// The pixel model as a [`GuidedModel`] over a batch of views and their images.
+pub struct PixelGuided<'a> {
+    /// The model.
+    pub model: &'a PixelIid,
+    /// Images on the processing grid [B, 3, H, W].
+    pub image: Tensor,
+}
+
+impl GuidedModel for PixelGuided<'_> {
+    fn output(&self, x: &Tensor, t: i64) -> Tensor {
+        self.model.unet_output(&self.image, x, t)
+    }
+
+    fn maps(&self, x0: &Tensor) -> Vec<Tensor> {
+        linear_maps(&self.model.decode(x0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn architecture_is_a_few_million_parameters() {
+        let vs = tch::nn::VarStore::new(Device::Cpu);
+        let cfg = unet_config();
+        UNet2DConditionModel::new(vs.root(), &cfg).unwrap();
+        let n: i64 = vs
+            .trainable_variables()
+            .iter()
+            .map(|t| t.numel() as i64)
+            .sum();
+        assert!((1_000_000..6_000_000).contains(&n), "{n} parameters");
+        assert_eq!(size_factor(&cfg), 4);
+    }
+
+    #[test]
+    fn output_transform_and_albedo_decoding_by_hand() {
+        // x = 0 -> 0.5 -> albedo ((0.5 + 0.055) / 1.055)^2.4 = 0.21404; roughness 0.5; x = 2
+        // clips to 1.
+        let x = Tensor::from_slice(&[0f32, 0.0, 2.0, 0.0, -1.0]).reshape([1, 5, 1, 1]);
+        let maps = linear_maps(&output_transform(&x));
+        let a = Vec::<f32>::try_from(maps[0].flatten(0, -1)).unwrap();
+        assert!(
+            (a[0] - 0.21404).abs() < 1e-4 && (a[2] - 1.0).abs() < 1e-6,
+            "{a:?}"
+        );
+        assert_eq!(f32::try_from(maps[1].flatten(0, -1).get(0)).unwrap(), 0.5);
+        assert_eq!(f32::try_from(maps[2].flatten(0, -1).get(0)).unwrap(), 0.0);
+    }
+}

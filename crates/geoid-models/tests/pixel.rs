@@ -1,0 +1,148 @@
+//! geoid's pixel-space model: training learns, the written folder loads, the unguided and the
+//! guided pass run through the shared sampler, and guidance pulls the maps to the targets.
+
+use geoid_models::device::Precision;
+use geoid_models::guidance::{guided_sample, GuidanceConfig, ViewTargets};
+use geoid_models::pipelines::pixel::{
+    embedded_root, linear_maps, PixelGuided, PixelIid, DEFAULT_RESOLUTION, DEFAULT_STEPS,
+};
+use geoid_models::training::dataset::{Dataset, Split};
+use geoid_models::training::{train, TrainConfig};
+use tch::{Device, Kind, Tensor};
+
+/// Smooth random photos whose targets follow from them (albedo = photo, roughness = its mean,
+/// metallicity 0), sky-free.
+fn split(n: i64, s: i64, seed: i64) -> Split {
+    tch::manual_seed(seed);
+    let coarse = Tensor::rand([n, 3, 4, 4], (Kind::Float, Device::Cpu));
+    let images = coarse.upsample_bilinear2d([s, s], false, None, None) * 2.0 - 1.0;
+    let rough = images.mean_dim(1, true, Kind::Float);
+    let metal = Tensor::full([n, 1, s, s], -1.0, (Kind::Float, Device::Cpu));
+    Split {
+        targets: Tensor::cat(&[&images, &rough, &metal], 1),
+        images,
+        mask: Tensor::ones([n, 1, s, s], (Kind::Float, Device::Cpu)),
+    }
+}
+
+fn config(steps: usize) -> TrainConfig {
+    TrainConfig {
+        steps,
+        minutes: None,
+        batch: 4,
+        crop: 16,
+        lr: 5e-3,
+        warmup: 5,
+        ema_decay: 0.9,
+        clip_norm: 1.0,
+        seed: 3,
+        validate_every: 10,
+        default_steps: 4,
+        default_resolution: 16,
+    }
+}
+
+#[test]
+fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
+    let data = Dataset {
+        train: split(16, 16, 1),
+        validation: split(4, 16, 2),
+        scenes: 2,
+        size: 16,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("model");
+    let report = train(&data, &config(60), &out, None, |_| {}).unwrap();
+    assert_eq!(report.steps, 60);
+    // The validation loss (fixed noise and timesteps, moving-average weights) falls: 0.509 at
+    // step 10 to 0.470 at step 60 here (most of it is the noise no model can predict), every
+    // late check below the early ones (thread scheduling moves the last digits).
+    let val: Vec<f64> = report.log.iter().filter_map(|r| r.validation).collect();
+    assert_eq!(val.len(), 6);
+    assert!(val[5] < 0.95 * val[0], "validation {val:?}");
+    assert!(val[3..].iter().all(|&v| v < val[1]), "validation {val:?}");
+    assert!(report.parameters > 1_000_000, "{}", report.parameters);
+
+    let model = PixelIid::load(&out, Device::Cpu, Precision::F32).unwrap();
+    assert_eq!((model.default_steps, model.default_resolution), (4, 16));
+    // A 20 x 12 photo at resolution 16: processed at 16 x 9 (12 * 16 / 20 = 9.6, floored;
+    // padded to 16 x 12), returned at
+    // 20 x 12 with values in [0, 1].
+    let photo = Tensor::rand([1, 3, 12, 20], (Kind::Float, Device::Cpu));
+    let (input, grid) = model.image_input(&photo, 16).unwrap();
+    assert_eq!(grid.resized, (9, 16));
+    assert_eq!(input.size(), [1, 3, 12, 16]);
+    let scheduler = model.scheduler(4).unwrap();
+    let noise = Tensor::randn([1, 5, 12, 16], (Kind::Float, Device::Cpu));
+    let x = model.sample(&input, &noise, &scheduler).unwrap();
+    let out_maps = model.finish(&model.decode(&x), grid, (12, 20)).unwrap();
+    assert_eq!(out_maps.size(), [1, 5, 12, 20]);
+    let (lo, hi) = (
+        f64::try_from(out_maps.min()).unwrap(),
+        f64::try_from(out_maps.max()).unwrap(),
+    );
+    assert!(
+        (0.0..=1.0).contains(&lo) && (0.0..=1.0).contains(&hi),
+        "{lo} {hi}"
+    );
+
+    // Guidance to constant targets over the whole grid: the guided maps end nearer to them
+    // than the unguided ones from the same noise.
+    let pixels: Vec<[f32; 2]> = (0..9)
+        .flat_map(|v| (0..16).map(move |u| [u as f32, v as f32]))
+        .collect();
+    let t = pixels.len();
+    let targets = vec![vec![
+        ViewTargets::new(&pixels, &vec![0.6f32; 3 * t], &vec![1.0; t], Device::Cpu).unwrap(),
+        ViewTargets::new(&pixels, &vec![0.2f32; t], &vec![1.0; t], Device::Cpu).unwrap(),
+        ViewTargets::new(&pixels, &vec![0.9f32; t], &vec![1.0; t], Device::Cpu).unwrap(),
+    ]];
+    let guided_model = PixelGuided {
+        model: &model,
+        image: input.shallow_clone(),
+    };
+    let scheduler = model.scheduler(10).unwrap();
+    let x = model.sample(&input, &noise, &scheduler).unwrap();
+    let cfg = GuidanceConfig::paper(0.3);
+    let (xg, log) = guided_sample(&guided_model, &scheduler, &noise, &targets, &cfg).unwrap();
+    assert_eq!(log.iter().filter(|s| s.guided).count(), 8);
+    let error = |x: &Tensor| -> f64 {
+        let maps = linear_maps(&model.decode(x));
+        let want = [0.6, 0.2, 0.9];
+        maps.iter()
+            .zip(want)
+            .map(|(m, w)| f64::try_from((m.narrow(2, 0, 9) - w).abs().mean(Kind::Float)).unwrap())
+            .sum()
+    };
+    let (eu, eg) = (error(&x), error(&xg.detach()));
+    assert!(eg < 0.7 * eu, "guided error {eg} vs unguided {eu}");
+}
+
+#[test]
+fn a_wrong_folder_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("model_index.json"),
+        r#"{"_class_name": "MarigoldIntrinsicsPipeline"}"#,
+    )
+    .unwrap();
+    let msg = PixelIid::load(dir.path(), Device::Cpu, Precision::F32)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("MarigoldIntrinsicsPipeline") && msg.contains("GeoidPixelIntrinsicsPipeline"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn the_embedded_model_unpacks_and_loads() {
+    let root = embedded_root().unwrap();
+    // Unpacked once: a second call finds the same folder.
+    assert_eq!(embedded_root().unwrap(), root);
+    let model = PixelIid::load(&root, Device::Cpu, Precision::F32).unwrap();
+    assert_eq!(
+        (model.default_steps, model.default_resolution),
+        (DEFAULT_STEPS, DEFAULT_RESOLUTION)
+    );
+}

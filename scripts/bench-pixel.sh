@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# The consistency benchmark of geoid's embedded pixel model (`geoid bench consistency --model
+# pixel`) on the three rendered scenes, and the ablations of the paper's table 3 on one of them.
+# Results go to docs/bench/pixel/ (Markdown, JSON, PNG + SVG per run; ablations.md sums them up).
+#
+#   bash scripts/bench-pixel.sh            # all scenes, V = 4, 8, 16, 32, k = 5, true + perturbed
+#   bash scripts/bench-pixel.sh ablations  # only the ablations (tabletop, perturbed, V = 16, k = 5)
+#
+# Run it on a quiet machine: libtorch's threads and a second heavy process slow each other down
+# many times over on 2 cores.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+eval "$(bash scripts/torch-env.sh)"
+cargo build --release -q -p geoid-cli
+geoid=target/release/geoid
+out=docs/bench/pixel
+mkdir -p "$out"
+what=${1:-all}
+
+if [ "$what" = all ]; then
+  for scene in tabletop room courtyard; do
+    "$geoid" -q bench consistency --scene "data/scenes/$scene" --model pixel --device cpu \
+      --out "$out/$scene"
+  done
+fi
+
+# Table 3: one change each against the defaults (median, outlier rejection with k = 3, Adam,
+# guidance on the last 80 % of the steps, the model's learning rate).
+ablate() {
+  local name=$1
+  shift
+  "$geoid" -q bench consistency --scene data/scenes/tabletop --model pixel --device cpu \
+    --geometry perturbed --views 16 --subsets 5 --out "$out/ablations/$name" "$@" > /dev/null
+  echo "$name $*"
+}
+ablate defaults
+ablate mean --estimator mean
+ablate no-outlier-rejection --outlier-k inf
+ablate guide-all-steps --guide-from 0
+ablate guide-last-20 --guide-from 0.8
+ablate lr-0.01 --lr 0.01
+ablate lr-0.2 --lr 0.2
+ablate sgd-1e-4 --optimizer sgd --lr 1e-4
+ablate sgd-1e-3 --optimizer sgd --lr 1e-3
+
+{
+  echo "Ablations (paper table 3) on tabletop, perturbed geometry, 16 views, 5 subsets: held-out MAD and"
+  echo "quality against the truth, mean over subsets (unguided input | guided)."
+  echo
+  echo "| variant | albedo MAD | roughness MAD | metallic MAD | albedo PSNR | albedo SSIM | roughness RMSE | metallic RMSE |"
+  echo "|---|---:|---:|---:|---:|---:|---:|---:|"
+  for d in "$out"/ablations/*/; do
+    python3 - "$d" <<'EOF'
+import json, sys, os
+r = json.load(open(os.path.join(sys.argv[1], "consistency.json")))
+rows = {x["modality"]: x for x in r["rows"]}
+def pair(m, key_in, key_g):
+    a, b = rows[m][key_in]["mean"], rows[m][key_g]["mean"]
+    return f"{a:.4f} \u2192 {b:.4f}"
+cells = [pair(m, "input_mad", "guided_mad") for m in ("albedo", "roughness", "metallic")]
+cells.append(pair("albedo", "input_quality", "guided_quality"))
+cells.append(pair("albedo", "input_ssim", "guided_ssim"))
+cells += [pair(m, "input_quality", "guided_quality") for m in ("roughness", "metallic")]
+print("| " + os.path.basename(os.path.normpath(sys.argv[1])) + " | " + " | ".join(cells) + " |")
+EOF
+  done
+} > "$out/ablations.md"
+cat "$out/ablations.md"
