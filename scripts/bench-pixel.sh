@@ -3,8 +3,11 @@
 # pixel`) on the three rendered scenes, and the ablations of the paper's table 3 on one of them.
 # Results go to docs/bench/pixel/ (Markdown, JSON, PNG + SVG per run; ablations.md sums them up).
 #
-#   bash scripts/bench-pixel.sh            # all scenes, V = 4, 8, 16, 32, k = 5, true + perturbed
-#   bash scripts/bench-pixel.sh ablations  # only the ablations (tabletop, perturbed, V = 16, k = 5)
+#   bash scripts/bench-pixel.sh                 # both parts below
+#   bash scripts/bench-pixel.sh main [SCENES]   # V = 4, 8, 16, 32, k = 5, true + perturbed geometry
+#                                               # (default: tabletop room courtyard)
+#   bash scripts/bench-pixel.sh ablations       # tabletop, perturbed geometry, V = 8, k = 5,
+#                                               # then the whole tabletop benchmark at lr 0.01
 #
 # Run it on a quiet machine: libtorch's threads and a second heavy process slow each other down
 # many times over on 2 cores.
@@ -16,9 +19,11 @@ geoid=target/release/geoid
 out=docs/bench/pixel
 mkdir -p "$out"
 what=${1:-all}
+[ $# -gt 0 ] && shift
+scenes=${*:-tabletop room courtyard}
 
-if [ "$what" = all ]; then
-  for scene in tabletop room courtyard; do
+if [ "$what" = all ] || [ "$what" = main ]; then
+  for scene in $scenes; do
     "$geoid" -q bench consistency --scene "data/scenes/$scene" --model pixel --device cpu \
       --out "$out/$scene"
   done
@@ -30,9 +35,10 @@ ablate() {
   local name=$1
   shift
   "$geoid" -q bench consistency --scene data/scenes/tabletop --model pixel --device cpu \
-    --geometry perturbed --views 16 --subsets 5 --out "$out/ablations/$name" "$@" > /dev/null
+    --geometry perturbed --views 8 --subsets 5 --out "$out/ablations/$name" "$@" > /dev/null
   echo "$name $*"
 }
+[ "$what" = main ] && exit 0
 ablate defaults
 ablate mean --estimator mean
 ablate no-outlier-rejection --outlier-k inf
@@ -43,8 +49,11 @@ ablate lr-0.2 --lr 0.2
 ablate sgd-1e-4 --optimizer sgd --lr 1e-4
 ablate sgd-1e-3 --optimizer sgd --lr 1e-3
 
+"$geoid" -q bench consistency --scene data/scenes/tabletop --model pixel --device cpu --lr 0.01 \
+  --out "$out/tabletop-lr-0.01" > /dev/null
+
 {
-  echo "Ablations (paper table 3) on tabletop, perturbed geometry, 16 views, 5 subsets: held-out MAD and"
+  echo "Ablations (paper table 3) on tabletop, perturbed geometry, 8 views, 5 subsets: held-out MAD and"
   echo "quality against the truth, mean over subsets (unguided input | guided)."
   echo
   echo "| variant | albedo MAD | roughness MAD | metallic MAD | albedo PSNR | albedo SSIM | roughness RMSE | metallic RMSE |"
