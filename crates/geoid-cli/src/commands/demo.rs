@@ -19,7 +19,7 @@ use super::bench_consistency::PerturbArgs;
 use crate::inputs::{check_output, read_predictions, write_json};
 use crate::plot::{Figure, Panel, Series};
 
-/// Writes OUT/geometry.safetensors (the perturbed geometry), OUT/v<V>/ (one `geoid run` per
+/// Writes `OUT/geometry.safetensors` (the perturbed geometry), `OUT/v<V>/` (one `geoid run` per
 /// view count: predictions, consensus, report.html), OUT/demo.md and demo.json (the table),
 /// OUT/demo.png and demo.svg (MAD against the view count, unguided and guided).
 #[derive(clap::Args)]
