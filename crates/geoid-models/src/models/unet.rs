@@ -396,6 +396,16 @@ impl UNet2DConditionModel {
         })
     }
 
+    /// The model output for the channel concatenation of `parts` (each [B, c, h, w]) at
+    /// `timestep` (a scalar or `[B]`), with `context` [1, M, cross_dim] shared by the batch: the
+    /// call every conditioned pipeline makes (image and prediction side by side).
+    pub fn forward_concat(&self, parts: &[&Tensor], timestep: &Tensor, context: &Tensor) -> Tensor {
+        let b = parts[0].size()[0];
+        let input = Tensor::cat(parts, 1);
+        let context = context.expand([b, -1, -1], false);
+        self.forward(&input, &timestep.to_device(input.device()), &context)
+    }
+
     /// The model output (noise, v or x0 as the scheduler's prediction type says) for `sample`
     /// [B, in, h, w] at `timestep` (a scalar or `[B]`) with text `context` [B, M, cross_dim].
     pub fn forward(&self, sample: &Tensor, timestep: &Tensor, context: &Tensor) -> Tensor {

@@ -291,11 +291,11 @@ impl Marigold {
     /// [B, 4, h, w] at timestep `t`, with the empty-prompt conditioning. Records gradients when
     /// the caller's context does.
     pub fn unet_output(&self, image_latent: &Tensor, pred: &Tensor, t: i64) -> Tensor {
-        let b = pred.size()[0];
-        let input = Tensor::cat(&[image_latent, &pred.to_kind(self.kind)], 1);
-        let text = self.empty_text.expand([b, -1, -1], false);
-        let t = Tensor::from(t).to_device(self.device);
-        self.unet.model.forward(&input, &t, &text)
+        self.unet.model.forward_concat(
+            &[image_latent, &pred.to_kind(self.kind)],
+            &Tensor::from(t),
+            &self.empty_text,
+        )
     }
 
     /// Decodes prediction latents [B, T*4, h, w] to [B * T, 3, H, W] in [0, 1] on the padded

@@ -218,11 +218,11 @@ impl PixelIid {
 
     /// The UNet's output (v) for the prediction `x` [B, 5, H, W] next to `image` [B, 3, H, W].
     pub fn unet_output(&self, image: &Tensor, x: &Tensor, t: i64) -> Tensor {
-        let b = x.size()[0];
-        let input = Tensor::cat(&[image, &x.to_kind(self.kind)], 1);
-        let context = self.context.expand([b, -1, -1], false);
-        let t = Tensor::from(t).to_device(self.device);
-        self.unet.model.forward(&input, &t, &context)
+        self.unet.model.forward_concat(
+            &[image, &x.to_kind(self.kind)],
+            &Tensor::from(t),
+            &self.context,
+        )
     }
 
     /// The output transform: [B, 5, H, W] in [0, 1] (albedo still sRGB-encoded).

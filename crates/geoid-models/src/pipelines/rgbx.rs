@@ -347,11 +347,11 @@ impl RgbX {
     /// The UNet's output for the AOV latent `x` [B, 4, h, w] beside `image_latent` at `t`,
     /// conditioned on `aov`'s prompt. Records gradients when the caller's context does.
     pub fn unet_output(&self, image_latent: &Tensor, x: &Tensor, t: i64, aov: Aov) -> Tensor {
-        let b = x.size()[0];
-        let input = Tensor::cat(&[&x.to_kind(self.kind), image_latent], 1);
-        let text = self.prompts[aov.index()].expand([b, -1, -1], false);
-        let t = Tensor::from(t).to_device(self.device);
-        self.unet.model.forward(&input, &t, &text)
+        self.unet.model.forward_concat(
+            &[&x.to_kind(self.kind), image_latent],
+            &Tensor::from(t),
+            &self.prompts[aov.index()],
+        )
     }
 
     /// The map of `aov` decoded from latents [B, 4, h, w]: VAE decode of z / scaling factor,

@@ -106,10 +106,8 @@ fn masked_mse(out: &Tensor, v: &Tensor, mask: &Tensor) -> Tensor {
 }
 
 fn forward(unet: &UNet2DConditionModel, image: &Tensor, x_t: &Tensor, t: &Tensor) -> Tensor {
-    let b = image.size()[0];
-    let ctx = pixel::zero_context(pixel::CONTEXT_DIM, image.device(), Kind::Float)
-        .expand([b, -1, -1], false);
-    unet.forward(&Tensor::cat(&[image, x_t], 1), t, &ctx)
+    let ctx = pixel::zero_context(pixel::CONTEXT_DIM, image.device(), Kind::Float);
+    unet.forward_concat(&[image, x_t], t, &ctx)
 }
 
 /// The validation loss of `unet` on up to 32 views at 8 timesteps spread over the schedule,
