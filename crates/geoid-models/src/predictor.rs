@@ -86,6 +86,15 @@ impl PredictorKind {
     }
 }
 
+/// The model folder of `kind`: `weights` (a folder or a Hub id through the Hugging Face
+/// cache), else the model's Hub id, else the embedded pixel model unpacked.
+pub fn model_root(kind: PredictorKind, weights: Option<&str>) -> Result<std::path::PathBuf> {
+    match weights.or(kind.hub_id()) {
+        Some(spec) => crate::hub::resolve(spec, &kind.needed_files()),
+        None => pixel::embedded_root(),
+    }
+}
+
 /// The processing resolution of the paper's runs, for both predictors.
 pub const PAPER_RESOLUTION: i64 = 512;
 

@@ -26,9 +26,8 @@ use crate::progress::bar;
 use geoid_core::evaluation::quality::{quality, Quality};
 use geoid_models::device::{parse_device, Precision};
 use geoid_models::guidance::GuidanceConfig;
-use geoid_models::hub;
 use geoid_models::predict::{list_images, InputImage, NoiseSource};
-use geoid_models::predictor::{Predictor, PredictorOptions};
+use geoid_models::predictor::{model_root, Predictor, PredictorOptions};
 use std::time::Instant;
 
 /// Options of `geoid bench consistency`.
@@ -297,13 +296,7 @@ impl Runner {
     fn load(a: &ConsistencyBench, model: super::predict::Model, scene: &Scene) -> Result<Self> {
         let kind = model.kind();
         let device = parse_device(&a.device)?;
-        let root = match (&a.weights, kind.hub_id()) {
-            (None, None) => geoid_models::pipelines::pixel::embedded_root()?,
-            (w, id) => hub::resolve(
-                w.as_deref().or(id).unwrap_or_default(),
-                &kind.needed_files(),
-            )?,
-        };
+        let root = model_root(kind, a.weights.as_deref())?;
         let predictor = Predictor::load(kind, &root, device, Precision::F32, None)?;
         let listed = list_images(&scene.dir.join("images"))?;
         let images = scene

@@ -9,11 +9,10 @@ use geoid_core::io::image::{write_exr, write_png, PngBits};
 use geoid_core::predictions;
 use geoid_core::predictions::folder::FolderWriteOptions;
 use geoid_models::device::{check_precision, parse_device, Precision};
-use geoid_models::hub;
 use geoid_models::pipelines::noise::NoiseFile;
 use geoid_models::pipelines::rgbx::Aov;
 use geoid_models::predict::{list_images, InputImage, NoiseSource, PredictOutput};
-use geoid_models::predictor::{Predictor, PredictorKind, PredictorOptions};
+use geoid_models::predictor::{model_root, Predictor, PredictorKind, PredictorOptions};
 use serde::Serialize;
 
 use crate::inputs::{check_output, write_json};
@@ -126,11 +125,8 @@ impl ModelArgs {
     /// embedded model unpacked.
     pub fn root(&self) -> Result<PathBuf> {
         let kind = self.kind();
-        match (&self.weights, kind.hub_id()) {
-            (None, None) => Ok(geoid_models::pipelines::pixel::embedded_root()?),
-            _ => hub::resolve(self.weights(), &kind.needed_files())
-                .with_context(|| format!("finding the {} weights", kind.name())),
-        }
+        model_root(kind, self.weights.as_deref())
+            .with_context(|| format!("finding the {} weights", kind.name()))
     }
 
     /// The steps and resolution of the paper's runs of this predictor, unless overridden.
