@@ -25,6 +25,14 @@ fn split(n: i64, s: i64, seed: i64) -> Split {
     }
 }
 
+/// Serialises this file's tests: libtorch's random generator is one per process, and a model
+/// load in a test beside the training one draws from it (the variables' initialisation before
+/// the weights replace them), which moved the training's losses from run to run.
+fn torch_alone() -> std::sync::MutexGuard<'static, ()> {
+    static TORCH: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TORCH.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn config(steps: usize) -> TrainConfig {
     TrainConfig {
         steps,
@@ -44,6 +52,10 @@ fn config(steps: usize) -> TrainConfig {
 
 #[test]
 fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
+    let _torch = torch_alone();
+    // One intra-op thread: the reductions then add in one order, so the losses below are the
+    // same on every machine and run (with more threads the margin moved by a few percent).
+    tch::set_num_threads(1);
     let data = Dataset {
         train: split(16, 16, 1),
         validation: split(4, 16, 2),
@@ -54,9 +66,9 @@ fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
     let out = dir.path().join("model");
     let report = train(&data, &config(60), &out, None, |_| {}).unwrap();
     assert_eq!(report.steps, 60);
-    // The validation loss (fixed noise and timesteps, moving-average weights) falls: 0.509 at
-    // step 10 to 0.470 at step 60 here (most of it is the noise no model can predict), every
-    // late check below the early ones (thread scheduling moves the last digits).
+    // The validation loss (fixed noise and timesteps, moving-average weights) falls: 0.5095 at
+    // step 10 to 0.4695 at step 60 on the development machine, the same in every run (most of
+    // it is the noise no model can predict), every late check below the early ones.
     let val: Vec<f64> = report.log.iter().filter_map(|r| r.validation).collect();
     assert_eq!(val.len(), 6);
     assert!(val[5] < 0.95 * val[0], "validation {val:?}");
@@ -120,6 +132,7 @@ fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
 
 #[test]
 fn a_wrong_folder_is_named() {
+    let _torch = torch_alone();
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(
         dir.path().join("model_index.json"),
@@ -137,6 +150,7 @@ fn a_wrong_folder_is_named() {
 
 #[test]
 fn the_embedded_model_unpacks_and_loads() {
+    let _torch = torch_alone();
     let root = embedded_root().unwrap();
     // Unpacked once: a second call finds the same folder.
     assert_eq!(embedded_root().unwrap(), root);
