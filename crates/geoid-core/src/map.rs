@@ -78,6 +78,14 @@ impl Tap {
             fy: (vc - y0 as f64) as f32,
         }
     }
+
+    /// The bilinear mix of one channel's four taps.
+    #[inline(always)]
+    fn mix(&self, a: f32, b: f32, d: f32, e: f32) -> f32 {
+        let top = a + (b - a) * self.fx;
+        let bottom = d + (e - d) * self.fx;
+        top + (bottom - top) * self.fy
+    }
 }
 
 /// `x as usize` for an `x` in `[0, 2^53)` (NaN gives 0 either way), through i64: that
@@ -95,10 +103,25 @@ pub fn read_interleaved(data: &[f32], channels: usize, tap: &Tap, out: &mut [f32
     let at = |i: usize| &data[i * c..(i + 1) * c];
     let (p00, p01, p10, p11) = (at(tap.i00), at(tap.i01), at(tap.i10), at(tap.i11));
     for ((((o, &a), &b), &d), &e) in out.iter_mut().zip(p00).zip(p01).zip(p10).zip(p11) {
-        let top = a + (b - a) * tap.fx;
-        let bottom = d + (e - d) * tap.fx;
-        *o = top + (bottom - top) * tap.fy;
+        *o = tap.mix(a, b, d, e);
     }
+}
+
+/// [`read_interleaved`] of `N` values per tap from data with `stride` values per pixel, for the
+/// consensus's target pass (five channels per visible pair, 363 M pairs at 128 views): a
+/// fixed-size read whose lanes compile to vector code. `N` may exceed `stride` (a vector wider
+/// than a pixel): the data then needs `N - stride` values of padding after the last pixel, and
+/// the extra lanes hold the next pixel's mix, to be ignored. The same arithmetic as
+/// [`read_interleaved`], so the same values to the last bit.
+#[inline(always)]
+pub fn read_lanes<const N: usize>(data: &[f32], stride: usize, tap: &Tap) -> [f32; N] {
+    let at = |i: usize| -> [f32; N] {
+        *data[i * stride..]
+            .first_chunk::<N>()
+            .expect("a tap of the grid the data covers, with its padding")
+    };
+    let (p00, p01, p10, p11) = (at(tap.i00), at(tap.i01), at(tap.i10), at(tap.i11));
+    std::array::from_fn(|c| tap.mix(p00[c], p01[c], p10[c], p11[c]))
 }
 
 /// The pixel of a `width x height` grid that `(u, v)` rounds to (half away from zero), if any.

@@ -48,14 +48,21 @@ pub fn outlier_band(sigma: f32, k: f64, floor: f64) -> f32 {
     (k * (sigma as f64).max(floor)) as f32
 }
 
-/// Whether a view's own value leaves the band (per channel, from [`outlier_band`]) around the
-/// consensus in any channel. A non-finite value (a hole in the prediction) is an outlier.
-pub fn is_outlier(value: &[f32], consensus: &[f32], band: &[f32]) -> bool {
+/// The channels (bit `c` for channel `c`) in which a view's own value leaves the band (from
+/// [`outlier_band`]) around the consensus; a pair is an outlier of a modality when any of the
+/// modality's channels is set. A non-finite value (a hole in the prediction) is always outside.
+/// One mask for all channels at once, without branches: the target pass tests every visible
+/// pair, hundreds of millions at 100+ views.
+#[inline]
+pub fn outlier_channels(value: &[f32], consensus: &[f32], band: &[f32]) -> u32 {
     value
         .iter()
         .zip(consensus)
         .zip(band)
-        .any(|((&y, &s), &b)| !y.is_finite() || (y - s).abs() > b)
+        .enumerate()
+        .fold(0, |mask, (c, ((&y, &s), &b))| {
+            mask | ((!y.is_finite() | ((y - s).abs() > b)) as u32) << c
+        })
 }
 
 /// Target weight `ln(1 + |V(v)|) / max(mean sigma, floor)`.
@@ -83,12 +90,19 @@ mod tests {
         // sigma 0.1, k 3 -> band 0.3 around 0.5.
         let band = [outlier_band(0.1, 3.0, 0.01)];
         assert!((band[0] - 0.3).abs() < 1e-7);
-        assert!(!is_outlier(&[0.79], &[0.5], &band));
-        assert!(is_outlier(&[0.81], &[0.5], &band));
-        // Any channel decides: the third is off by 0.04 > 3 * max(0.0, 0.01) = 0.03.
+        assert_eq!(outlier_channels(&[0.79], &[0.5], &band), 0);
+        assert_eq!(outlier_channels(&[0.81], &[0.5], &band), 1);
+        // Per channel: the third is off by 0.04 > 3 * max(0.0, 0.01) = 0.03, the first by
+        // 0.61 > 0.6; a NaN is always outside, an infinite band holds any finite value.
         let band = [0.2, 0.2, 0.0].map(|s| outlier_band(s, 3.0, 0.01));
-        assert!(is_outlier(&[0.5, 0.5, 0.54], &[0.5, 0.5, 0.5], &band));
-        assert!(!is_outlier(&[0.5, 0.5, 0.52], &[0.5, 0.5, 0.5], &band));
-        assert!(is_outlier(&[0.5, f32::NAN, 0.5], &[0.5, 0.5, 0.5], &band));
+        let mid = [0.5; 3];
+        assert_eq!(outlier_channels(&[0.5, 0.5, 0.54], &mid, &band), 0b100);
+        assert_eq!(outlier_channels(&[0.5, 0.5, 0.52], &mid, &band), 0);
+        assert_eq!(outlier_channels(&[1.11, f32::NAN, 0.5], &mid, &band), 0b011);
+        let open = [f32::INFINITY; 3];
+        assert_eq!(
+            outlier_channels(&[-9.0, 0.5, f32::INFINITY], &mid, &open),
+            0b100
+        );
     }
 }

@@ -56,30 +56,53 @@ impl<'a> DepthView<'a> {
     /// image, not on padding), with z > 0; the depth is read at that nearest pixel.
     #[inline]
     pub fn visible(&self, point: [f64; 3], eps: f64) -> Option<(f64, f64)> {
+        let (z, u, v) = self.project(point);
+        self.passes(z, u, v, eps).then_some((u, v))
+    }
+
+    /// `(z, u, v)`: camera depth and grid point of a world point. The one place the arithmetic
+    /// is written, so that [`DepthView::visible`] and [`DepthView::project_run`] decide alike
+    /// to the last bit (the consensus tests a run, `geoid eval` tests points one by one).
+    #[inline(always)]
+    fn project(&self, point: [f64; 3]) -> (f64, f64, f64) {
         let row = |r: usize| {
             let m = &self.projection[r];
             m[0] * point[0] + m[1] * point[1] + m[2] * point[2] + m[3]
         };
         let z = row(2);
-        if z.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-            return None;
-        }
         let inv = 1.0 / z;
-        let (u, v) = (row(0) * inv, row(1) * inv);
-        if !(u >= self.image_lo[0]
+        (z, row(0) * inv, row(1) * inv)
+    }
+
+    /// [`DepthView::project`] over a run of points given per axis, into `z`, `u`, `v`: a loop
+    /// without branches, which the compiler turns into vector code (the consensus projects
+    /// every voxel into every view, hundreds of millions of points at 100+ views).
+    pub fn project_run(&self, points: [&[f64]; 3], z: &mut [f64], u: &mut [f64], v: &mut [f64]) {
+        let [x, y, w] = points;
+        let n = x.len();
+        let (y, w, z, u, v) = (&y[..n], &w[..n], &mut z[..n], &mut u[..n], &mut v[..n]);
+        for j in 0..n {
+            (z[j], u[j], v[j]) = self.project([x[j], y[j], w[j]]);
+        }
+    }
+
+    /// The tests of eq. 2 on a projected point `(z, u, v)` (from [`DepthView::project_run`]).
+    #[inline]
+    pub fn passes(&self, z: f64, u: f64, v: f64, eps: f64) -> bool {
+        if !(z > 0.0
+            && u >= self.image_lo[0]
             && v >= self.image_lo[1]
             && u < self.image_hi[0]
             && v < self.image_hi[1])
         {
-            return None;
+            return false;
         }
-        let px = round_to_pixel(self.width, self.height, u, v)?;
+        let Some(px) = round_to_pixel(self.width, self.height, u, v) else {
+            return false;
+        };
         let d = self.depth[px] as f64;
-        if !(d.is_finite() && d > 0.0) {
-            return None;
-        }
         // |z - d| / d < eps, without the division.
-        ((z - d).abs() < eps * d).then_some((u, v))
+        d.is_finite() && d > 0.0 && (z - d).abs() < eps * d
     }
 }
 
@@ -155,5 +178,45 @@ mod tests {
         assert_eq!(view.visible([0.52, 0.0, 2.0], 0.05), None);
         // Behind the camera.
         assert_eq!(view.visible([0.0, 0.0, -2.0], 0.05), None);
+    }
+
+    #[test]
+    fn a_projected_run_decides_as_points_one_by_one() {
+        // A tilted camera with an off-centre principal point over a 40 x 30 grid of slanted
+        // depth; points near the surface, behind it, off the grid and behind the camera.
+        let (s, c) = (0.3f64.sin(), 0.3f64.cos());
+        let cam = Camera {
+            extrinsic: [[c, 0.0, s, 0.1], [0.0, 1.0, 0.0, -0.2], [-s, 0.0, c, 0.5]],
+            intrinsic: [[31.0, 0.0, 19.3], [0.0, 29.0, 14.8], [0.0, 0.0, 1.0]],
+        };
+        let depth: Vec<f32> = (0..30 * 40).map(|i| 2.0 + (i % 40) as f32 * 0.01).collect();
+        let grid = ViewGrid::whole_image("v", 40, 30, 40, 30);
+        let view = DepthView::new(&cam, &depth, 40, 30, &grid);
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let n = 4000;
+        let mut pts = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        for j in 0..n {
+            for (a, axis) in pts.iter_mut().enumerate() {
+                axis[j] = if a == 2 {
+                    rng.next_f64() * 4.0 - 1.0
+                } else {
+                    rng.next_f64() * 3.0 - 1.5
+                };
+            }
+        }
+        let (mut z, mut u, mut v) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        view.project_run([&pts[0], &pts[1], &pts[2]], &mut z, &mut u, &mut v);
+        let mut seen = 0;
+        for j in 0..n {
+            let one = view.visible([pts[0][j], pts[1][j], pts[2][j]], 0.05);
+            let run = view.passes(z[j], u[j], v[j], 0.05).then_some((u[j], v[j]));
+            assert_eq!(
+                one.map(|(a, b)| (a.to_bits(), b.to_bits())),
+                run.map(|(a, b)| (a.to_bits(), b.to_bits()))
+            );
+            seen += one.is_some() as usize;
+        }
+        // Some of each kind (131 of the 4000 visible), so the comparison covers both answers.
+        assert!(seen > 20 && seen < n - 20, "{seen} of {n} visible");
     }
 }
