@@ -2,12 +2,16 @@
 //! of guidance (not held-out) voxels, the view's own initial value at the projected centre, the
 //! outlier test, the weight, and the target (merged per pixel or one per voxel).
 //!
-//! This is the term that grows with views squared (363 M visible pairs at 128 views), so the
-//! pass is laid out for the memory system: voxels go in chunks that stay in cache while a group
-//! of views reads them (each chunk comes from memory once per group instead of once per view),
-//! the projection of a chunk is a branch-free loop the compiler vectorises, and every view's
-//! numbers sit at fixed places (five channels: albedo, roughness, metallicity), so the per-pair
-//! work has no per-modality indirection.
+//! This is the term that grows with views squared (363 M visible pairs at 128 views), and its
+//! time is mostly waiting on reads of the view's maps (depth, predictions, merge sums) at the
+//! projected pixels. So a view walks the voxels in chunks, and each chunk goes through phases
+//! that each run over the whole chunk (projection, eq. 2, the view's own values and the outlier
+//! tests, the targets): within a phase the reads are independent of each other and their cache
+//! misses overlap. The projection is a branch-free loop the compiler vectorises, and every
+//! number sits at a fixed place (five channels: albedo, roughness, metallicity), so the per-pair
+//! work has no per-modality indirection. (Walking a chunk through a group of views at once, so
+//! that each chunk is read from memory once per group, measured no faster and held the group's
+//! buffers: 230 MB more at 128 views.)
 
 use rayon::prelude::*;
 
@@ -24,12 +28,8 @@ const CHANNELS: usize = 5;
 /// Floats per pixel of the merge sums: per modality the weight, the weighted values and the
 /// voxel count.
 const SUMS: usize = 11;
-/// Voxels per chunk: a chunk's records (52 bytes each) and centres stay in the core's cache
-/// while the group's views read them.
+/// Voxels per chunk: the phases' buffers stay in the core's first-level caches.
 const CHUNK: usize = 1024;
-/// Most views per group: the group's stacks and sums (about 13 MB a view at 512 x 387) stay in
-/// the last-level cache.
-const MAX_GROUP: usize = 8;
 
 /// Where a modality's numbers sit: its channels in a stack or record, and its place in a
 /// pixel's sums.
@@ -45,12 +45,11 @@ struct Slot {
     mask: u32,
 }
 
-fn slot(m: Modality) -> Slot {
-    let (first, channels, sums, weight) = match m {
-        Modality::Albedo => (0, 3, 0, 0),
-        Modality::Roughness => (3, 1, 5, 1),
-        Modality::Metallic => (4, 1, 8, 2),
-    };
+/// The slots of albedo, roughness and metallicity, in [`Modality::ALL`] order: constants, so
+/// that the per-pair loop over modalities unrolls with every offset known.
+const SLOTS: [Slot; 3] = [slot(0, 3, 0, 0), slot(3, 1, 5, 1), slot(4, 1, 8, 2)];
+
+const fn slot(first: usize, channels: usize, sums: usize, weight: usize) -> Slot {
     Slot {
         first,
         channels,
@@ -60,16 +59,24 @@ fn slot(m: Modality) -> Slot {
     }
 }
 
+/// A modality's place in [`SLOTS`].
+fn slot_of(m: Modality) -> usize {
+    match m {
+        Modality::Albedo => 0,
+        Modality::Roughness => 1,
+        Modality::Metallic => 2,
+    }
+}
+
 /// Lanes of the vector reads: the five channels and three lanes to ignore.
 const LANES: usize = 8;
 
 /// A voxel's consensus (floats 0..5), outlier band (5..10) and per-modality target weight
-/// (10..13), in one cache line. The consensus and the band are read as `LANES`-wide vectors
-/// from their first float; the lanes past the fifth are the next field's and are ignored. A
-/// voxel whose consensus is not finite gets a negative band, so every view is an outlier there.
+/// (10..13). The consensus and the band are read as `LANES`-wide vectors from their first
+/// float; the lanes past the fifth are the next field's and are ignored. A voxel whose consensus
+/// is not finite gets a negative band, so every view is an outlier there.
 #[derive(Clone, Copy, Default)]
-#[repr(C, align(64))]
-struct Record([f32; 16]);
+struct Record([f32; 13]);
 
 const BAND: usize = CHANNELS;
 const WEIGHT: usize = 2 * CHANNELS;
@@ -89,7 +96,7 @@ fn records(n_views: &[u32], mcs: &[ModalityConsensus], config: &ConsensusConfig)
         .enumerate()
         .for_each(|(v, rec)| {
             for mc in mcs {
-                let s = slot(mc.modality);
+                let s = SLOTS[slot_of(mc.modality)];
                 let c = s.channels;
                 let cons = &mc.value[v * c..(v + 1) * c];
                 let sigma = &mc.sigma[v * c..(v + 1) * c];
@@ -134,16 +141,18 @@ struct ViewCounts {
     off_grid: usize,
 }
 
-/// A worker's buffers, reused from group to group (through a pool: rayon may start a fresh
-/// `map_init` state for every group): fresh ones would cost a page fault per 4 KiB, which at
+/// A worker's buffers, reused from view to view (through a pool: rayon may start a fresh
+/// `map_init` state for every view): fresh ones would cost a page fault per 4 KiB, which at
 /// these sizes is more than the work itself.
 #[derive(Default)]
 struct Scratch {
-    stacks: Vec<Vec<f32>>,
-    sums: Vec<Vec<f32>>,
+    stack: Vec<f32>,
+    sums: Vec<f32>,
+    centre: [Vec<f64>; 3],
+    run: Run,
 }
 
-/// One view of a group while the chunks go by.
+/// One view while the chunks go by.
 struct ViewPass<'a> {
     depth: DepthView<'a>,
     to_pred: crate::grid::Affine2,
@@ -156,7 +165,7 @@ struct ViewPass<'a> {
 }
 
 /// Steps 6-9 for every view: the targets per modality (in `mcs` order), and the pair counts in
-/// `summary`. Parallel over groups of views; a group walks the voxels chunk by chunk.
+/// `summary`. Parallel over views; a view walks the voxels chunk by chunk.
 pub(super) fn build_targets(
     vis: &VisibilityMaps,
     p: &Predictions,
@@ -166,41 +175,27 @@ pub(super) fn build_targets(
     summary: &mut Summary,
 ) -> Vec<Targets> {
     let recs = records(cells.n_views, mcs, config);
-    let slots: Vec<Slot> = mcs.iter().map(|mc| slot(mc.modality)).collect();
+    let mut present = [false; 3];
+    for mc in mcs {
+        present[slot_of(mc.modality)] = true;
+    }
     let s = vis.len();
-    let threads = rayon::current_num_threads().max(1);
-    // At least two groups per worker while views allow, so that the workers stay busy to the
-    // end; at most MAX_GROUP views a group.
-    let group = s.div_ceil(2 * threads).clamp(1, MAX_GROUP);
-    let starts: Vec<usize> = (0..s).step_by(group).collect();
     let pool = std::sync::Mutex::new(Vec::<Scratch>::new());
-    let per_view: Vec<(ViewCounts, [ViewTargets; 3])> = starts
+    let per_view: Vec<(ViewCounts, [ViewTargets; 3])> = (0..s)
         .into_par_iter()
-        .map(|first| {
+        .map(|i| {
             let mut scratch = pool
                 .lock()
                 .map(|mut p| p.pop())
                 .ok()
                 .flatten()
                 .unwrap_or_default();
-            let views = first..(first + group).min(s);
-            let out = group_targets(
-                views,
-                vis,
-                p,
-                cells,
-                mcs,
-                &slots,
-                &recs,
-                config,
-                &mut scratch,
-            );
+            let out = view_targets(i, vis, p, cells, mcs, present, &recs, config, &mut scratch);
             if let Ok(mut p) = pool.lock() {
                 p.push(scratch);
             }
             out
         })
-        .flatten_iter()
         .collect();
     drop(recs);
     summary.visible_pairs = per_view.iter().map(|t| t.0.visible).sum();
@@ -215,7 +210,9 @@ pub(super) fn build_targets(
         .collect();
     let mut counts: Vec<TargetCounts> = mcs.iter().map(|_| TargetCounts::default()).collect();
     for (i, (_, parts)) in per_view.into_iter().enumerate() {
-        for (k, vt) in parts.into_iter().take(mcs.len()).enumerate() {
+        let mut parts = parts.map(Some);
+        for (k, mc) in mcs.iter().enumerate() {
+            let vt = parts[slot_of(mc.modality)].take().unwrap_or_default();
             counts[k]
                 .per_view
                 .insert(p.views[i].name.clone(), vt.list.len());
@@ -231,63 +228,59 @@ pub(super) fn build_targets(
     out
 }
 
-/// The targets of the views `views`: chunk by chunk, each chunk's voxel centres are computed
-/// once and projected into every view of the group.
+/// The targets of view `i`, chunk by chunk.
 #[allow(clippy::too_many_arguments)]
-fn group_targets(
-    views: std::ops::Range<usize>,
+fn view_targets(
+    i: usize,
     vis: &VisibilityMaps,
     p: &Predictions,
     cells: &VoxelCells,
     mcs: &[ModalityConsensus],
-    slots: &[Slot],
+    present: [bool; 3],
     recs: &[Record],
     config: &ConsensusConfig,
     scratch: &mut Scratch,
-) -> Vec<(ViewCounts, [ViewTargets; 3])> {
-    let n = views.len();
+) -> (ViewCounts, [ViewTargets; 3]) {
     let merge = config.targets == TargetForm::Pixel;
-    scratch.stacks.resize_with(n, Vec::new);
-    scratch.sums.resize_with(n, Vec::new);
-    let mut passes: Vec<ViewPass> = views
-        .clone()
-        .zip(scratch.stacks.iter_mut().zip(scratch.sums.iter_mut()))
-        .map(|(i, (stack, sums))| {
-            let maps: Vec<&crate::map::Map> = mcs
-                .iter()
-                .map(|mc| &p.get(mc.modality).expect("present")[i])
-                .collect();
-            let (width, height) = (maps[0].width, maps[0].height);
-            stack.clear();
-            // Padding after the last pixel for the vector reads.
-            stack.resize(width * height * CHANNELS + LANES - CHANNELS, 0.0);
-            for (m, sl) in maps.iter().zip(slots) {
-                let c = sl.channels;
-                for (dst, src) in stack.chunks_exact_mut(CHANNELS).zip(m.data.chunks_exact(c)) {
-                    dst[sl.first..sl.first + c].copy_from_slice(src);
-                }
-            }
-            sums.clear();
-            if merge {
-                sums.resize(width * height * SUMS, 0.0);
-            }
-            ViewPass {
-                depth: vis.view(i),
-                to_pred: vis.grids[i].affine_to(&p.views[i]),
-                width,
-                height,
-                stack,
-                sums,
-                counts: ViewCounts::default(),
-                out: Default::default(),
-            }
-        })
+    let Scratch {
+        stack,
+        sums,
+        centre,
+        run,
+    } = scratch;
+    let maps: Vec<&crate::map::Map> = mcs
+        .iter()
+        .map(|mc| &p.get(mc.modality).expect("present")[i])
         .collect();
-
-    let mut centre = [vec![0f64; CHUNK], vec![0f64; CHUNK], vec![0f64; CHUNK]];
-    let (mut z, mut u, mut v) = (vec![0f64; CHUNK], vec![0f64; CHUNK], vec![0f64; CHUNK]);
+    let (width, height) = (maps[0].width, maps[0].height);
+    stack.clear();
+    // Padding after the last pixel for the vector reads.
+    stack.resize(width * height * CHANNELS + LANES - CHANNELS, 0.0);
+    for (m, mc) in maps.iter().zip(mcs) {
+        let sl = SLOTS[slot_of(mc.modality)];
+        let c = sl.channels;
+        for (dst, src) in stack.chunks_exact_mut(CHANNELS).zip(m.data.chunks_exact(c)) {
+            dst[sl.first..sl.first + c].copy_from_slice(src);
+        }
+    }
+    sums.clear();
+    if merge {
+        sums.resize(width * height * SUMS, 0.0);
+    }
+    let mut pass = ViewPass {
+        depth: vis.view(i),
+        to_pred: vis.grids[i].affine_to(&p.views[i]),
+        width,
+        height,
+        stack,
+        sums,
+        counts: ViewCounts::default(),
+        out: Default::default(),
+    };
+    for axis in centre.iter_mut() {
+        axis.resize(CHUNK, 0.0);
+    }
     for (c, index) in cells.index.chunks(CHUNK).enumerate() {
-        let base = c * CHUNK;
         let m = index.len();
         for (j, idx) in index.iter().enumerate() {
             for (axis, &i) in centre.iter_mut().zip(idx) {
@@ -295,75 +288,130 @@ fn group_targets(
             }
         }
         let points = [&centre[0][..m], &centre[1][..m], &centre[2][..m]];
-        for pass in &mut passes {
-            pass.depth
-                .project_run(points, &mut z[..m], &mut u[..m], &mut v[..m]);
-            for j in 0..m {
-                if !pass.depth.passes(z[j], u[j], v[j], config.eps) {
-                    continue;
-                }
-                pass.counts.visible += 1;
-                let vox = base + j;
-                if cells.heldout[vox] {
-                    pass.counts.heldout += 1;
-                    continue;
-                }
-                pass.pair(u[j], v[j], &recs[vox], slots, merge);
-            }
+        pass.chunk(points, c * CHUNK, cells.heldout, recs, present, config, run);
+    }
+    let ViewPass {
+        sums,
+        counts,
+        mut out,
+        ..
+    } = pass;
+    if merge {
+        merged_lists(sums, width, width * height, present, &mut out);
+    } else {
+        for ot in &mut out {
+            let l = &mut ot.list;
+            l.pixel.shrink_to_fit();
+            l.value.shrink_to_fit();
+            l.weight.shrink_to_fit();
+            l.voxels.shrink_to_fit();
         }
     }
+    (counts, out)
+}
 
-    passes
-        .into_iter()
-        .map(|pass| {
-            let ViewPass {
-                width,
-                height,
-                sums,
-                counts,
-                mut out,
-                ..
-            } = pass;
-            if merge {
-                merged_lists(sums, width, width * height, slots, &mut out);
-            } else {
-                for ot in &mut out {
-                    let l = &mut ot.list;
-                    l.pixel.shrink_to_fit();
-                    l.value.shrink_to_fit();
-                    l.weight.shrink_to_fit();
-                    l.voxels.shrink_to_fit();
-                }
-            }
-            (counts, out)
-        })
-        .collect()
+/// A worker's buffers for one chunk in one view, each of the chunk's length.
+struct Run {
+    z: Vec<f64>,
+    u: Vec<f64>,
+    v: Vec<f64>,
+    pixel: Vec<u32>,
+    visible: Vec<u32>,
+    hits: Vec<Hit>,
+}
+
+impl Default for Run {
+    fn default() -> Self {
+        Run {
+            z: vec![0.0; CHUNK],
+            u: vec![0.0; CHUNK],
+            v: vec![0.0; CHUNK],
+            pixel: vec![0; CHUNK],
+            visible: vec![0; CHUNK],
+            hits: Vec::with_capacity(CHUNK),
+        }
+    }
+}
+
+/// A visible pair of a guidance voxel on the prediction grid: the pixel it rounds to, the
+/// voxel, the channels in which the view's value is an outlier, and the grid point.
+#[derive(Clone, Copy)]
+struct Hit {
+    pixel: u32,
+    voxel: u32,
+    outside: u32,
+    at: [f32; 2],
 }
 
 impl ViewPass<'_> {
-    /// A visible pair of a guidance voxel at grid point `(u, v)`: its prediction grid point, the
-    /// view's own value there, the outlier test per modality, and the target.
+    /// One chunk of voxels (centres `points`, the first numbered `base`) in this view, in
+    /// phases that each run over the whole chunk: projection, eq. 2, the view's own values and
+    /// the outlier tests, then the targets. Each phase's memory reads are independent of each
+    /// other, so their cache misses overlap.
+    #[allow(clippy::too_many_arguments)]
+    fn chunk(
+        &mut self,
+        points: [&[f64]; 3],
+        base: usize,
+        heldout: &[bool],
+        recs: &[Record],
+        present: [bool; 3],
+        config: &ConsensusConfig,
+        run: &mut Run,
+    ) {
+        let m = points[0].len();
+        let (z, u, v) = (&mut run.z[..m], &mut run.u[..m], &mut run.v[..m]);
+        self.depth.project_run(points, z, u, v);
+        let count = self
+            .depth
+            .passes_run((z, u, v), config.eps, &mut run.pixel, &mut run.visible);
+        self.counts.visible += count;
+        let merge = config.targets == TargetForm::Pixel;
+        run.hits.clear();
+        for &j in &run.visible[..count] {
+            let j = j as usize;
+            let voxel = base + j;
+            if heldout[voxel] {
+                self.counts.heldout += 1;
+                continue;
+            }
+            let (pu, pv) = self.to_pred.apply(u[j], v[j]);
+            // A prediction grid may be a crop: a voxel seen off it has no prediction to guide.
+            let Some(pixel) = round_to_pixel(self.width, self.height, pu, pv) else {
+                self.counts.off_grid += 1;
+                continue;
+            };
+            let rec = &recs[voxel];
+            let tap = Tap::new(self.width, self.height, pu, pv);
+            let y: [f32; LANES] = read_lanes(self.stack, CHANNELS, &tap);
+            run.hits.push(Hit {
+                pixel: pixel as u32,
+                voxel: voxel as u32,
+                outside: outlier_channels(&y, rec.lanes(0), rec.lanes(BAND)),
+                at: [pu as f32, pv as f32],
+            });
+        }
+        for hit in &run.hits {
+            self.target(hit, &recs[hit.voxel as usize], present, merge);
+        }
+    }
+
+    /// The targets of one hit, per modality: none where it is an outlier, else its consensus
+    /// and weight, into the pixel's sums or as a target of its own.
     #[inline]
-    fn pair(&mut self, u: f64, v: f64, rec: &Record, slots: &[Slot], merge: bool) {
-        let (pu, pv) = self.to_pred.apply(u, v);
-        // A prediction grid may be a crop: a voxel seen off it has no prediction to guide. On
-        // the grid, the merge pixel is the one the projection rounds to.
-        let Some(px) = round_to_pixel(self.width, self.height, pu, pv) else {
-            self.counts.off_grid += 1;
-            return;
-        };
-        let tap = Tap::new(self.width, self.height, pu, pv);
-        let y: [f32; LANES] = read_lanes(self.stack, CHANNELS, &tap);
-        let bad = outlier_channels(&y, rec.lanes(0), rec.lanes(BAND));
+    fn target(&mut self, hit: &Hit, rec: &Record, present: [bool; 3], merge: bool) {
         let mut unused = [0.0; SUMS];
         let cell: &mut [f32; SUMS] = match merge {
-            true => self.sums[px * SUMS..]
+            true => self.sums[hit.pixel as usize * SUMS..]
                 .first_chunk_mut()
                 .expect("a pixel of the sums"),
             false => &mut unused,
         };
-        for (ot, sl) in self.out.iter_mut().zip(slots) {
-            if bad & sl.mask != 0 {
+        for (k, (ot, sl)) in self.out.iter_mut().zip(&SLOTS).enumerate() {
+            if !present[k] {
+                continue;
+            }
+            if hit.outside & sl.mask != 0 {
                 ot.outliers += 1;
                 continue;
             }
@@ -380,7 +428,7 @@ impl ViewPass<'_> {
                 s[sl.channels + 1] += 1.0;
             } else {
                 let l = &mut ot.list;
-                l.pixel.push([pu as f32, pv as f32]);
+                l.pixel.push(hit.at);
                 l.value.extend_from_slice(value);
                 l.weight.push(w);
                 l.voxels.push(1);
@@ -395,10 +443,10 @@ fn merged_lists(
     sums: &[f32],
     width: usize,
     pixels: usize,
-    slots: &[Slot],
+    present: [bool; 3],
     out: &mut [ViewTargets; 3],
 ) {
-    for (ot, sl) in out.iter_mut().zip(slots) {
+    for (ot, sl) in out.iter_mut().zip(&SLOTS) {
         let (n, c) = (ot.pixels, sl.channels);
         ot.list = TargetList {
             pixel: Vec::with_capacity(n),
@@ -408,7 +456,10 @@ fn merged_lists(
         };
     }
     for (px, cell) in sums[..pixels * SUMS].chunks_exact(SUMS).enumerate() {
-        for (ot, sl) in out.iter_mut().zip(slots) {
+        for (k, (ot, sl)) in out.iter_mut().zip(&SLOTS).enumerate() {
+            if !present[k] {
+                continue;
+            }
             let c = sl.channels;
             let s = &cell[sl.sums..sl.sums + c + 2];
             let w = s[0];

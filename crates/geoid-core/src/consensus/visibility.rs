@@ -4,7 +4,7 @@
 
 use crate::camera::Camera;
 use crate::grid::ViewGrid;
-use crate::map::round_to_pixel;
+use crate::map::{round_to_pixel, to_index};
 
 /// Default relative depth tolerance epsilon (eq. 2).
 pub const EPS_VISIBILITY: f64 = 0.05;
@@ -84,6 +84,52 @@ impl<'a> DepthView<'a> {
         for j in 0..n {
             (z[j], u[j], v[j]) = self.project([x[j], y[j], w[j]]);
         }
+    }
+
+    /// [`DepthView::passes`] over a run from [`DepthView::project_run`]: the positions `j` of
+    /// the visible points, written to the front of `visible`, and their number; `pixel` and
+    /// `visible` are scratch of at least the run's length. Two
+    /// loops without branches, the depth reads of the second independent of each other, so that
+    /// their cache misses overlap instead of queueing behind the tests (most of the pass's time
+    /// at 100+ views is waiting on those reads).
+    pub fn passes_run(
+        &self,
+        (z, u, v): (&[f64], &[f64], &[f64]),
+        eps: f64,
+        pixel: &mut [u32],
+        visible: &mut [u32],
+    ) -> usize {
+        let n = z.len();
+        let (u, v, pixel) = (&u[..n], &v[..n], &mut pixel[..n]);
+        let (w, h) = (self.width as f64 - 0.5, self.height as f64 - 0.5);
+        for j in 0..n {
+            let (z, u, v) = (z[j], u[j], v[j]);
+            let inside = (z > 0.0)
+                & (u >= self.image_lo[0])
+                & (v >= self.image_lo[1])
+                & (u < self.image_hi[0])
+                & (v < self.image_hi[1])
+                & (u > -0.5)
+                & (v > -0.5)
+                & (u < w)
+                & (v < h);
+            // Wrapping: off the grid the index is garbage, and marked.
+            let px = to_index(v + 0.5)
+                .wrapping_mul(self.width)
+                .wrapping_add(to_index(u + 0.5));
+            pixel[j] = if inside { px as u32 } else { u32::MAX };
+        }
+        let visible = &mut visible[..n];
+        let mut count = 0;
+        for j in 0..n {
+            let inside = pixel[j] != u32::MAX;
+            // Off the grid, pixel 0 stands in: a valid read, decided against by `inside`.
+            let d = self.depth[if inside { pixel[j] as usize } else { 0 }] as f64;
+            let pass = inside & d.is_finite() & (d > 0.0) & ((z[j] - d).abs() < eps * d);
+            visible[count] = j as u32;
+            count += pass as usize;
+        }
+        count
     }
 
     /// The tests of eq. 2 on a projected point `(z, u, v)` (from [`DepthView::project_run`]).
@@ -206,6 +252,12 @@ mod tests {
         }
         let (mut z, mut u, mut v) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         view.project_run([&pts[0], &pts[1], &pts[2]], &mut z, &mut u, &mut v);
+        let (mut pixel, mut visible) = (vec![0u32; n], vec![0u32; n]);
+        let count = view.passes_run((&z, &u, &v), 0.05, &mut pixel, &mut visible);
+        let one_by_one: Vec<u32> = (0..n as u32)
+            .filter(|&j| view.passes(z[j as usize], u[j as usize], v[j as usize], 0.05))
+            .collect();
+        assert_eq!(visible[..count], one_by_one);
         let mut seen = 0;
         for j in 0..n {
             let one = view.visible([pts[0][j], pts[1][j], pts[2][j]], 0.05);
