@@ -74,7 +74,7 @@ impl<'a> DepthView<'a> {
         (z, row(0) * inv, row(1) * inv)
     }
 
-    /// [`DepthView::project`] over a run of points given per axis, into `z`, `u`, `v`: a loop
+    /// The projection of `project` over a run of points given per axis, into `z`, `u`, `v`: a loop
     /// without branches, which the compiler turns into vector code (the consensus projects
     /// every voxel into every view, hundreds of millions of points at 100+ views).
     pub fn project_run(&self, points: [&[f64]; 3], z: &mut [f64], u: &mut [f64], v: &mut [f64]) {
