@@ -128,12 +128,13 @@ pub fn read_lanes<const N: usize>(data: &[f32], stride: usize, tap: &Tap) -> [f3
 #[inline]
 pub fn round_to_pixel(width: usize, height: usize, u: f64, v: f64) -> Option<usize> {
     // round(u) lies in [0, W) exactly when u lies in (-0.5, W - 0.5) (halves go away from zero);
-    // there u + 0.5 > 0 and truncating it is the rounding.
-    if u > -0.5 && v > -0.5 && u < width as f64 - 0.5 && v < height as f64 - 0.5 {
-        Some(to_index(v + 0.5) * width + to_index(u + 0.5))
-    } else {
-        None
-    }
+    // there u + 0.5 > 0 and truncating it is the rounding. Without branches (the index wraps
+    // where it is not used), so that the consensus's runs of eq. 2 compile to straight code.
+    let on = (u > -0.5) & (v > -0.5) & (u < width as f64 - 0.5) & (v < height as f64 - 0.5);
+    let px = to_index(v + 0.5)
+        .wrapping_mul(width)
+        .wrapping_add(to_index(u + 0.5));
+    on.then_some(px)
 }
 
 #[cfg(test)]

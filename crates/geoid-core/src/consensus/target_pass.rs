@@ -85,7 +85,7 @@ impl Record {
     fn lanes(&self, at: usize) -> &[f32; LANES] {
         self.0[at..]
             .first_chunk()
-            .expect("a record holds 16 floats")
+            .expect("a record holds both fields' lanes")
     }
 }
 

@@ -4,7 +4,7 @@
 
 use crate::camera::Camera;
 use crate::grid::ViewGrid;
-use crate::map::{round_to_pixel, to_index};
+use crate::map::round_to_pixel;
 
 /// Default relative depth tolerance epsilon (eq. 2).
 pub const EPS_VISIBILITY: f64 = 0.05;
@@ -101,33 +101,19 @@ impl<'a> DepthView<'a> {
     ) -> usize {
         let n = z.len();
         let (u, v, pixel) = (&u[..n], &v[..n], &mut pixel[..n]);
-        let (w, h) = (self.width as f64 - 0.5, self.height as f64 - 0.5);
         for j in 0..n {
-            let (z, u, v) = (z[j], u[j], v[j]);
-            let inside = (z > 0.0)
-                & (u >= self.image_lo[0])
-                & (v >= self.image_lo[1])
-                & (u < self.image_hi[0])
-                & (v < self.image_hi[1])
-                & (u > -0.5)
-                & (v > -0.5)
-                & (u < w)
-                & (v < h);
-            // Wrapping: off the grid the index is garbage, and marked.
-            let px = to_index(v + 0.5)
-                .wrapping_mul(self.width)
-                .wrapping_add(to_index(u + 0.5));
-            pixel[j] = if inside { px as u32 } else { u32::MAX };
+            pixel[j] = self
+                .depth_pixel(z[j], u[j], v[j])
+                .map_or(u32::MAX, |px| px as u32);
         }
         let visible = &mut visible[..n];
         let mut count = 0;
         for j in 0..n {
             let inside = pixel[j] != u32::MAX;
             // Off the grid, pixel 0 stands in: a valid read, decided against by `inside`.
-            let d = self.depth[if inside { pixel[j] as usize } else { 0 }] as f64;
-            let pass = inside & d.is_finite() & (d > 0.0) & ((z[j] - d).abs() < eps * d);
+            let d = self.depth[if inside { pixel[j] as usize } else { 0 }];
             visible[count] = j as u32;
-            count += pass as usize;
+            count += (inside & depth_agrees(z[j], d, eps)) as usize;
         }
         count
     }
@@ -135,21 +121,30 @@ impl<'a> DepthView<'a> {
     /// The tests of eq. 2 on a projected point `(z, u, v)` (from [`DepthView::project_run`]).
     #[inline]
     pub fn passes(&self, z: f64, u: f64, v: f64, eps: f64) -> bool {
-        if !(z > 0.0
-            && u >= self.image_lo[0]
-            && v >= self.image_lo[1]
-            && u < self.image_hi[0]
-            && v < self.image_hi[1])
-        {
-            return false;
-        }
-        let Some(px) = round_to_pixel(self.width, self.height, u, v) else {
-            return false;
-        };
-        let d = self.depth[px] as f64;
-        // |z - d| / d < eps, without the division.
-        d.is_finite() && d > 0.0 && (z - d).abs() < eps * d
+        self.depth_pixel(z, u, v)
+            .is_some_and(|px| depth_agrees(z, self.depth[px], eps))
     }
+
+    /// The pixel whose depth eq. 2 reads for a projected point: the one it rounds to, when the
+    /// point is in front of the camera and on the original image (not on padding). Without
+    /// branches, for [`DepthView::passes_run`].
+    #[inline(always)]
+    fn depth_pixel(&self, z: f64, u: f64, v: f64) -> Option<usize> {
+        let on_image = (z > 0.0)
+            & (u >= self.image_lo[0])
+            & (v >= self.image_lo[1])
+            & (u < self.image_hi[0])
+            & (v < self.image_hi[1]);
+        round_to_pixel(self.width, self.height, u, v).filter(|_| on_image)
+    }
+}
+
+/// The depth test of eq. 2: `|z - d| / d < eps` (without the division) for a finite, positive
+/// depth `d`.
+#[inline(always)]
+fn depth_agrees(z: f64, d: f32, eps: f64) -> bool {
+    let d = d as f64;
+    d.is_finite() & (d > 0.0) & ((z - d).abs() < eps * d)
 }
 
 /// What eq. 2 needs of the geometry, kept with the consensus so that visibility can be
