@@ -6,10 +6,10 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use geoid_core::io::image::{read_image, write_png, PngBits};
+use geoid_core::io::photos::InputImage;
 use geoid_core::io::resample::resize_bicubic;
 use geoid_core::map::Map;
 use geoid_core::predictions::{Modality, Predictions};
-use geoid_models::predict::InputImage;
 
 /// Longer side of the thumbnails.
 const THUMB: usize = 256;

@@ -11,6 +11,7 @@ pub mod error;
 pub mod evaluation;
 pub mod geometry;
 pub mod grid;
+pub mod guidance;
 pub mod io;
 pub mod map;
 pub mod predictions;

@@ -2,11 +2,11 @@
 //! noise keyed by its name, results converted to linear intrinsic maps on the original image
 //! grid - the predictions format the consensus reads.
 
-use std::collections::HashSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use geoid_core::grid::ViewGrid;
-use geoid_core::io::image::{is_image_file, linear_to_srgb, read_image, srgb_to_linear};
+use geoid_core::io::image::{linear_to_srgb, read_image, srgb_to_linear};
+pub use geoid_core::io::photos::{list_images, InputImage};
 use geoid_core::map::Map;
 use geoid_core::predictions::Predictions;
 use tch::Tensor;
@@ -19,48 +19,6 @@ use crate::pipelines::rgbx::{Aov, RgbX, RgbXOptions};
 
 /// Marigold stores its material channels as value^(1/2.2); this undoes it.
 pub const MATERIAL_GAMMA: f32 = 2.2;
-
-/// One input photo.
-#[derive(Debug, Clone)]
-pub struct InputImage {
-    /// The view's name: the file stem.
-    pub name: String,
-    /// The file.
-    pub path: PathBuf,
-}
-
-/// The images in `dir` (PNG, JPEG, EXR), sorted by file name; two files with the same stem
-/// are an error because views are named by stem.
-pub fn list_images(dir: &Path) -> Result<Vec<InputImage>> {
-    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
-    let mut paths: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && is_image_file(p))
-        .collect();
-    paths.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
-    if paths.is_empty() {
-        return Err(Error::Input(format!(
-            "{}: no images (.png, .jpg, .jpeg, .exr) in this folder",
-            dir.display()
-        )));
-    }
-    let mut seen = HashSet::new();
-    let mut out = Vec::with_capacity(paths.len());
-    for path in paths {
-        let name = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        if !seen.insert(name.clone()) {
-            return Err(Error::Input(format!(
-                "{}: two images share the name '{name}'; views are named by file stem, rename one",
-                dir.display()
-            )));
-        }
-        out.push(InputImage { name, path });
-    }
-    Ok(out)
-}
 
 /// The encoding a predictor takes its photos in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -450,23 +408,6 @@ mod tests {
         assert_eq!(rough.data, [1.0]);
         assert!((metal.data[0] - 0.25f32.powf(2.2)).abs() < 1e-7);
         assert!((metal.data[0] - 0.04736).abs() < 1e-4);
-    }
-
-    #[test]
-    fn images_are_listed_sorted_by_name_and_stems_must_be_unique() {
-        let dir = tempfile::tempdir().unwrap();
-        for n in ["b.png", "a.jpg", "c.exr", "notes.txt"] {
-            std::fs::write(dir.path().join(n), b"x").unwrap();
-        }
-        let names: Vec<String> = list_images(dir.path())
-            .unwrap()
-            .into_iter()
-            .map(|i| i.name)
-            .collect();
-        assert_eq!(names, ["a", "b", "c"]);
-        std::fs::write(dir.path().join("a.png"), b"x").unwrap();
-        let msg = list_images(dir.path()).unwrap_err().to_string();
-        assert!(msg.contains("'a'"), "{msg}");
     }
 
     #[test]

@@ -1,7 +1,14 @@
 //! The guided sampler (phase 3) against torch autograd on the tiny Marigold model:
 //! `fixtures/marigold-tiny/guidance_oracle.safetensors`, made by
-//! `scripts/fixtures/guidance_tiny.py`. Gradients within 1e-4 relative (max abs error over max
-//! abs value): the same kernels run forward and backward, so what differs is summation order.
+//! `scripts/fixtures/guidance_tiny.py`. Every bound is relative to the reference's range (max
+//! abs error over max abs value), derived as in `parity.rs` (u = 2^-24; libtorch's kernels
+//! differ in summation order, ~sqrt(K) u per K-term sum, adding as a random walk over ~30
+//! layers of K <= 576: ~130 u a network call): the image latent (one VAE encode) 1e-5 =
+//! 168 u; the loss (decode + Huber sum) 1e-5; the gradient (forward and backward through the
+//! decoder and UNet) 1e-4 = 1678 u; Adam's steps on the oracle's own gradients are elementwise
+//! (a handful of roundings each: 1e-6 = 17 u); the whole guided pass (4 steps of forward and
+//! backward) 1e-4. Measured worst over AVX2 and the default kernels (`--nocapture`): image
+//! latent 23 u, gradients 38 u, Adam 3.5 u, whole pass 18 u.
 //! Also a finite-difference check of the gradient in Rust, and that each guided step lowers the
 //! loss it was taken on.
 

@@ -1,16 +1,23 @@
 //! Parity with the reference implementations (diffusers 0.42.1, transformers 5.27, torch 2.11)
 //! on the tiny random Marigold IID model of `fixtures/marigold-tiny`, made by
 //! `scripts/fixtures/marigold_tiny.py`. Every component is loaded through the same loader users
-//! use. Tolerance 1e-4 max abs at f32 (the issue's bound): the ports run the same libtorch
-//! kernels in the same order, so what remains is reduction order in matmuls and convolutions
-//! (~1e-6 on these sizes). Scheduler timesteps and alphas are computed with the reference's own
-//! ops and must match exactly.
+//! use. Bounds: the ports run the reference's libtorch ops in its order, so what differs is
+//! how libtorch's kernels (AVX-512, AVX2, default) order their sums, and the oracle was made on
+//! one machine. Two summation orders of a K-term dot product differ by ~sqrt(K) u of its scale
+//! (u = 2^-24; random-sign roundings add as a random walk), and normalisations keep layers
+//! O(1), so layer differences add. The tiny models have K <= 9 x 64 = 576 (3x3 convolutions
+//! of 64 channels) and about 30 such layers per call: sqrt(30) x sqrt(576) ~ 130 u of a
+//! tensor's range; [`NET_ULPS`] allows 4 times that for one network call, [`PIPELINE_ULPS`]
+//! twice as much for a whole pipeline (encode, 3-4 UNet steps, decode: sqrt(6) calls).
+//! Measured worst over AVX2 and the default kernels: see `--nocapture` and issue 15's note.
+//! The schedulers' timesteps are integer arithmetic and must match exactly; their alphas get
+//! the bound derived at [`alpha_bar_ulps`].
 
 mod common;
 
 use std::collections::HashMap;
 
-use common::{fixture, max_abs, model_copy};
+use common::{assert_range_ulps, fixture, max_abs, model_copy, U};
 
 use geoid_models::device::Precision;
 use geoid_models::pipelines::marigold::{Marigold, MarigoldOptions};
@@ -19,7 +26,10 @@ use geoid_models::pipelines::{components, text_cache};
 use geoid_models::schedulers::{DdimConfig, DdimScheduler};
 use tch::{Device, Tensor};
 
-const TOL: f64 = 1e-4;
+/// One call of a tiny network, in u of the output's range (module docs).
+const NET_ULPS: f64 = 512.0;
+/// A whole tiny pipeline, in u of the output's range (module docs).
+const PIPELINE_ULPS: f64 = 1024.0;
 
 fn oracle() -> HashMap<String, Tensor> {
     Tensor::read_safetensors(fixture().join("oracle.safetensors"))
@@ -33,9 +43,35 @@ fn get<'a>(o: &'a HashMap<String, Tensor>, name: &str) -> &'a Tensor {
         .unwrap_or_else(|| panic!("oracle has no {name}"))
 }
 
-/// Shows the measured error in `cargo test -- --nocapture`.
-fn report(err: f64) {
-    eprintln!("max abs error {err:.2e}");
+/// Bound of alpha_bar(t) against the reference: |d alpha_bar(t)| <= 8 sqrt(t + 1) u
+/// sqrt(alpha_bar(t)). alpha_bar(t) = prod_{j<=t} (1 - beta_j) in f32 (libtorch's linspace,
+/// square, cumprod, as the reference): linspace and square put up to 2 roundings into each
+/// beta, 1 - beta and the running product one each, so alpha_bar(t) carries 4 (t + 1) roundings
+/// of u relative; of random sign they add as a random walk, ~4 sqrt(t + 1) u (the worst case,
+/// all of one sign, would be 4 (t + 1) u), and two implementations differ by up to twice that.
+/// The zero-SNR rescale (sqrt, shift by the last, scale, square) makes alpha_bar(t) = s(t)^2
+/// with s(t) <= 1 off by as much in absolute terms, so alpha_bar moves by up to 2 s(t) times
+/// that: the bound covers both, since alpha_bar <= sqrt(alpha_bar). The timesteps are integer
+/// arithmetic and must match exactly.
+fn alpha_bar_ulps(got: &[f32], want: &[f32]) -> f64 {
+    assert_eq!(got.len(), want.len());
+    got.iter()
+        .zip(want)
+        .enumerate()
+        .map(|(t, (&g, &w))| {
+            let scale = 8.0 * ((t + 1) as f64).sqrt() * (w as f64).sqrt();
+            (g as f64 - w as f64).abs() / (U * scale.max(f64::MIN_POSITIVE))
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The DDIM step against the reference, in u of the sample's range: x_prev = sqrt(a') x0 +
+/// sqrt(1 - a') eps with x0 and eps from x and the model output through sqrt(a) and
+/// sqrt(1 - a) - a dozen roundings, each within u of a term; plus the alphas' own difference
+/// (above: 8 sqrt(t + 1) u relative at most, which the square roots halve). The loop adds one
+/// step's bound per step.
+fn step_bound(t: i64) -> f64 {
+    16.0 + 4.0 * ((t + 1) as f64).sqrt()
 }
 
 fn scheduler_case(o: &HashMap<String, Tensor>, prefix: &str, cfg: DdimConfig) {
@@ -45,29 +81,34 @@ fn scheduler_case(o: &HashMap<String, Tensor>, prefix: &str, cfg: DdimConfig) {
     let want_t = Vec::<i64>::try_from(get(o, &format!("{prefix}.timesteps"))).unwrap();
     assert_eq!(s.timesteps, want_t, "{prefix} timesteps");
     let want_a = Vec::<f32>::try_from(get(o, &format!("{prefix}.alphas_cumprod"))).unwrap();
-    assert_eq!(
-        s.alphas_cumprod, want_a,
-        "{prefix} alphas_cumprod (bit-exact)"
-    );
+    let e = alpha_bar_ulps(&s.alphas_cumprod, &want_a);
+    eprintln!("{prefix} alphas_cumprod: {e:.3} of the bound 8 sqrt(t + 1) u sqrt(alpha_bar)");
+    assert!(e <= 1.0, "{prefix} alphas_cumprod: {e:.3} of the bound");
     let fin = Vec::<f32>::try_from(get(o, &format!("{prefix}.final_alpha_cumprod"))).unwrap();
-    assert_eq!(
-        s.final_alpha_cumprod, fin[0],
-        "{prefix} final_alpha_cumprod"
+    let e = alpha_bar_ulps(&[s.final_alpha_cumprod], &fin);
+    assert!(
+        e <= 1.0,
+        "{prefix} final_alpha_cumprod: {e:.3} of the bound"
     );
 
     let sample = get(o, &format!("{prefix}.step.sample"));
     let out = get(o, &format!("{prefix}.step.model_output"));
     let t = i64::try_from(get(o, &format!("{prefix}.step.timestep"))).unwrap();
     let prev = s.step(out, t, sample).unwrap();
-    let err = max_abs(&prev, get(o, &format!("{prefix}.step.prev_sample")));
-    assert!(err < 1e-6, "{prefix} step: max abs {err}");
+    let want = get(o, &format!("{prefix}.step.prev_sample"));
+    assert_range_ulps(&format!("{prefix} step"), &prev, want, step_bound(t));
 
     let mut x = sample.shallow_clone();
     for &t in &s.timesteps {
         x = s.step(out, t, &x).unwrap();
     }
-    let err = max_abs(&x, get(o, &format!("{prefix}.loop.out")));
-    assert!(err < 1e-5, "{prefix} loop: max abs {err}");
+    let bound: f64 = s.timesteps.iter().map(|&t| step_bound(t)).sum();
+    assert_range_ulps(
+        &format!("{prefix} loop"),
+        &x,
+        get(o, &format!("{prefix}.loop.out")),
+        bound,
+    );
 }
 
 #[test]
@@ -113,9 +154,7 @@ fn empty_prompt_embedding_matches_transformers() {
     assert_eq!(ids, want_ids);
     let te = components::text_encoder(&root.join("text_encoder"), None, Device::Cpu).unwrap();
     let emb = tch::no_grad(|| te.model.forward(&Tensor::from_slice(&ids).unsqueeze(0))).unwrap();
-    let err = max_abs(&emb, get(&o, "text.embedding"));
-    report(err);
-    assert!(err < TOL, "text embedding: max abs {err}");
+    assert_range_ulps("text embedding", &emb, get(&o, "text.embedding"), NET_ULPS);
 }
 
 #[test]
@@ -129,13 +168,9 @@ fn vae_encode_and_decode_match_diffusers() {
     )
     .unwrap();
     let mean = tch::no_grad(|| vae.model.encode_mean(get(&o, "vae.image")));
-    let err = max_abs(&mean, get(&o, "vae.posterior_mean"));
-    report(err);
-    assert!(err < TOL, "VAE encode: max abs {err}");
+    assert_range_ulps("VAE encode", &mean, get(&o, "vae.posterior_mean"), NET_ULPS);
     let img = tch::no_grad(|| vae.model.decode(get(&o, "vae.latent")));
-    let err = max_abs(&img, get(&o, "vae.decoded"));
-    report(err);
-    assert!(err < TOL, "VAE decode: max abs {err}");
+    assert_range_ulps("VAE decode", &img, get(&o, "vae.decoded"), NET_ULPS);
 }
 
 #[test]
@@ -153,9 +188,7 @@ fn unet_call_matches_diffusers() {
         let unet =
             components::unet(&fixture().join(dir), None, Device::Cpu, Precision::F32).unwrap();
         let out = tch::no_grad(|| unet.model.forward(x, t, ctx));
-        let err = max_abs(&out, get(&o, name));
-        report(err);
-        assert!(err < TOL, "{dir}: max abs {err}");
+        assert_range_ulps(dir, &out, get(&o, name), NET_ULPS);
     }
 }
 
@@ -177,9 +210,8 @@ fn whole_pipeline_matches_diffusers() {
             &opts,
         )
         .unwrap();
-    let err = max_abs(&out.prediction, get(&o, "pipeline.prediction"));
-    report(err);
-    assert!(err < TOL, "pipeline: max abs {err}");
+    let want = get(&o, "pipeline.prediction");
+    assert_range_ulps("pipeline", &out.prediction, want, PIPELINE_ULPS);
     assert!(out.uncertainty.is_none());
     // The empty-prompt embedding was cached next to the weights and a second load uses it.
     let cache = model
@@ -216,13 +248,21 @@ fn ensembled_pipeline_matches_diffusers() {
             &opts,
         )
         .unwrap();
-    let err = max_abs(&out.prediction, get(&o, "pipeline_ens.prediction"));
-    report(err);
-    assert!(err < TOL, "ensembled prediction: max abs {err}");
+    let want = get(&o, "pipeline_ens.prediction");
+    assert_range_ulps("ensembled prediction", &out.prediction, want, PIPELINE_ULPS);
+    // The uncertainty is a median of |member - median| of the members' predictions, so it is
+    // off by at most twice what a member is: the pipeline's bound of the prediction's range.
     let err = max_abs(
         &out.uncertainty.unwrap(),
         get(&o, "pipeline_ens.uncertainty"),
     );
-    report(err);
-    assert!(err < TOL, "ensemble uncertainty: max abs {err}");
+    let scale = f64::try_from(want.abs().max()).unwrap();
+    eprintln!(
+        "ensemble uncertainty: max abs {err:.2e}, {:.1} u of the prediction's range",
+        err / (U * scale)
+    );
+    assert!(
+        err <= 2.0 * PIPELINE_ULPS * U * scale,
+        "ensemble uncertainty: max abs {err}"
+    );
 }

@@ -67,10 +67,16 @@ fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
     let report = train(&data, &config(60), &out, None, |_| {}).unwrap();
     assert_eq!(report.steps, 60);
     // The validation loss (fixed noise and timesteps, moving-average weights) falls: 0.5095 at
-    // step 10 to 0.4695 at step 60 on the development machine, the same in every run (most of
-    // it is the noise no model can predict), every late check below the early ones.
+    // step 10 to 0.4695 at step 60 (ratio 0.9215), the same in every run and, to 5 digits,
+    // under AVX-512, AVX2 and the default kernels (they move it by ~1e-5: the kernels' rounding
+    // differences are far below the 5 % asked for), every late check below the early ones.
+    // Most of the loss is the noise no model can predict, hence the modest ratio.
     let val: Vec<f64> = report.log.iter().filter_map(|r| r.validation).collect();
     assert_eq!(val.len(), 6);
+    eprintln!(
+        "validation losses {val:?}, last / first {:.4}",
+        val[5] / val[0]
+    );
     assert!(val[5] < 0.95 * val[0], "validation {val:?}");
     assert!(val[3..].iter().all(|&v| v < val[1]), "validation {val:?}");
     assert!(report.parameters > 1_000_000, "{}", report.parameters);
@@ -126,7 +132,12 @@ fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
             .map(|(m, w)| f64::try_from((m.narrow(2, 0, 9) - w).abs().mean(Kind::Float)).unwrap())
             .sum()
     };
+    // Measured 0.406 of the unguided error under AVX2 and the default kernels.
     let (eu, eg) = (error(&x), error(&xg.detach()));
+    eprintln!(
+        "error to the targets: unguided {eu:.4}, guided {eg:.4}, ratio {:.3}",
+        eg / eu
+    );
     assert!(eg < 0.7 * eu, "guided error {eg} vs unguided {eu}");
 }
 

@@ -8,7 +8,7 @@ mod common;
 
 use std::collections::HashMap;
 
-use common::{max_abs, model_copy_of, rgbx_fixture};
+use common::{assert_range_ulps, max_abs, model_copy_of, rgbx_fixture, U};
 
 use geoid_models::device::Precision;
 use geoid_models::guidance::sampler::loss_and_grad;
@@ -19,8 +19,16 @@ use geoid_models::pipelines::tokenizer::ClipTokenizer;
 use geoid_models::schedulers::{DdimScheduler, TimestepSpacing};
 use tch::{Device, Tensor};
 
-/// The bound at f32: the same kernels run in a different order (measured: <= 3.1e-6).
-const TOL: f64 = 1e-4;
+/// One call of a tiny network, in u of the output's range: as in `parity.rs` (K <= 576, ~30
+/// layers: ~130 u as a random walk of rounding differences between libtorch's kernels,
+/// allowed 4 times).
+const NET_ULPS: f64 = 512.0;
+/// A 50-step pass: 50 UNet calls and a decode whose differences add as a random walk,
+/// sqrt(51) x NET_ULPS.
+const PASS_ULPS: f64 = 3700.0;
+/// A loss and its gradient through the decoder and the UNet (forward and backward: two
+/// network calls' worth), relative to their scale.
+const GRAD_ULPS: f64 = 2.0 * NET_ULPS;
 
 fn oracle() -> HashMap<String, Tensor> {
     Tensor::read_safetensors(rgbx_fixture().join("oracle.safetensors"))
@@ -78,9 +86,8 @@ fn prompt_embeddings_and_one_unet_call_match_the_reference() {
     for aov in Aov::ALL {
         let ids = Tensor::from_slice(&tok.encode_padded(aov.prompt())).unsqueeze(0);
         let emb = tch::no_grad(|| te.model.forward(&ids)).unwrap();
-        let err = max_abs(&emb, get(&o, &format!("text.{}", aov.name())));
-        println!("text embedding {aov:?}: max abs {err:.2e}");
-        assert!(err < TOL, "{aov:?}: {err}");
+        let want = get(&o, &format!("text.{}", aov.name()));
+        assert_range_ulps(&format!("text embedding {aov:?}"), &emb, want, NET_ULPS);
     }
     let unet = components::unet(&root.join("unet"), None, Device::Cpu, Precision::F32).unwrap();
     assert!(unet.model.config.upcast_attention);
@@ -89,9 +96,7 @@ fn prompt_embeddings_and_one_unet_call_match_the_reference() {
         unet.model
             .forward(get(&o, "unet.sample"), get(&o, "unet.timestep"), &ctx)
     });
-    let err = max_abs(&out, get(&o, "unet.out"));
-    println!("UNet 8 -> 4: max abs {err:.2e}");
-    assert!(err < TOL, "UNet: {err}");
+    assert_range_ulps("UNet 8 -> 4", &out, get(&o, "unet.out"), NET_ULPS);
 }
 
 #[test]
@@ -121,22 +126,19 @@ fn fifty_step_passes_match_the_reference_for_every_aov() {
         // The photo is sRGB; RGB<->X takes it decoded with x^2.2.
         let linear = image.pow_tensor_scalar(2.2);
         let (latent, grid) = m.image_latents(&linear, resolution).unwrap();
-        let err = max_abs(&latent, get(&o, &format!("{case}.image_latent")));
-        println!("case {case}: image latent max abs {err:.2e}, grid {grid:?}");
-        assert!(err < TOL, "{case} image latent: {err}");
+        println!("case {case}: grid {grid:?}");
+        let want = get(&o, &format!("{case}.image_latent"));
+        assert_range_ulps(&format!("{case} image latent"), &latent, want, NET_ULPS);
         let s = image.size();
         for aov in aovs {
             let noise = get(&o, &format!("{case}.noise.{}", aov.name()));
             let x = m.sample(&latent, noise, aov, &scheduler).unwrap();
-            let err_latent = max_abs(&x, get(&o, &format!("{case}.latent.{}", aov.name())));
+            let want = get(&o, &format!("{case}.latent.{}", aov.name()));
+            assert_range_ulps(&format!("{case} {aov:?} latent"), &x, want, PASS_ULPS);
             let map = tch::no_grad(|| m.decode(&x, aov));
             let map = m.finish(&map, (s[2], s[3])).unwrap();
-            let err = max_abs(&map, get(&o, &format!("{case}.out.{}", aov.name())));
-            println!("case {case} {aov:?}: latent max abs {err_latent:.2e}, map {err:.2e}");
-            assert!(
-                err_latent < TOL && err < TOL,
-                "{case} {aov:?}: {err_latent} {err}"
-            );
+            let want = get(&o, &format!("{case}.out.{}", aov.name()));
+            assert_range_ulps(&format!("{case} {aov:?} map"), &map, want, PASS_ULPS);
         }
     }
     // Portrait 30 x 22 at 32: 32 x int(23.47) = 23, floored to the VAE factor 2: 32 x 22.
@@ -177,10 +179,12 @@ fn guidance_gradients_match_torch_autograd() {
         println!(
             "{aov:?}: loss {loss:.6} vs {want:.6}, gradient max abs {err:.2e} (max {scale:.2e})"
         );
-        assert!(
-            (loss - want).abs() < TOL * want.abs().max(1.0),
-            "{aov:?} loss"
+        let loss_ulps = (loss - want).abs() / (U * want.abs());
+        println!(
+            "{aov:?}: loss {loss_ulps:.1} u, gradient {:.1} u of its range",
+            err / (U * scale)
         );
-        assert!(err < TOL * scale.max(1.0), "{aov:?} gradient: {err}");
+        assert!(loss_ulps <= GRAD_ULPS, "{aov:?} loss: {loss_ulps:.1} u");
+        assert!(err <= GRAD_ULPS * U * scale, "{aov:?} gradient: {err}");
     }
 }

@@ -2,27 +2,76 @@
 //! float32 on CPU, autocast off) on the tiny random model of `fixtures/vggt-tiny` (its README
 //! says how it was made): every intermediate the fixture records, for both cases (3 frames of
 //! 70 x 98 and 2 frames of 56 x 56, so the antialiased bicubic position-embedding resize runs).
-//! Tolerance 1e-4 max abs per tensor (the bound): the port runs the same libtorch
-//! kernels in the same order, so what remains is reduction order and the f64/f32 split of the
-//! NumPy unprojection (~1e-6 here). Loading goes through the strict loader, and the full-size
-//! VGGT-1B config must build exactly the tensors of the real checkpoint (without the track head).
+//! Loading goes through the strict loader, and the full-size VGGT-1B config must build exactly
+//! the tensors of the real checkpoint (without the track head).
+//!
+//! Bounds. The port runs the reference's libtorch ops in the reference's order, so what differs
+//! is only how libtorch's kernels round: the AVX-512, AVX2 and default kernels sum matmuls,
+//! convolutions and softmaxes in different orders, and the fixture was made on one of them.
+//! Two summation orders of a dot product of K terms differ by ~sqrt(K) u of its scale
+//! (u = 2^-24; rounding errors of random sign add as a random walk, the worst case being K u).
+//! LayerNorms and softmaxes keep values O(1), so the differences of successive layers add
+//! rather than multiply, again as a random walk: the tiny model has K <= 256 and about 40
+//! matmuls from the image to a head output, so sqrt(40) x sqrt(256) u ~ 100 u of a tensor's
+//! range, and [`NET_ULPS`] allows 2.5 times that. Two tensors get bounds of their own, derived
+//! below: the intrinsics (through tan of the field of view) and the points unprojected from
+//! depth (depth x ray: a relative error per point). Measured worst over AVX2 and the default
+//! kernels (`--nocapture` prints every figure): 46 u of the range for the network outputs,
+//! 37 u for the intrinsics, 33 u per pixel for depth, 148 u per point for the points from
+//! depth, 2.7 u for the unprojection alone.
 
 mod common;
 
 use std::collections::{BTreeMap, HashMap};
 
-use common::{max_abs, tiny_vggt_config as tiny_config, vggt_fixture as fixture};
+use common::{
+    assert_range_ulps, range_ulps, tiny_vggt_config as tiny_config, vggt_fixture as fixture, U,
+};
 
 use geoid_models::models::vggt::geometry::unproject_depth_map_to_point_map;
 use geoid_models::models::vggt::{Vggt, VggtConfig};
 use geoid_models::weights;
 use tch::{nn::VarStore, Device, Kind, Tensor};
 
-const TOL: f64 = 1e-4;
+/// The bound of every network output, in ulps of the tensor's range (module docs).
+const NET_ULPS: f64 = 256.0;
 
-/// Shows the measured error in `cargo test -- --nocapture`.
-fn report(name: &str, err: f64) {
-    eprintln!("{name}: max abs error {err:.2e}");
+/// The intrinsics are f = (H/2) / tan(fov/2) of the pose encoding's fov: a relative change
+/// e of the fov changes f by e x (fov/2) / (sin(fov/2) cos(fov/2)) relative, a factor under 2
+/// for any fov below 90 degrees; with fx and fy the largest entries of K, twice the pose
+/// encoding's bound covers them.
+const INTRINSIC_ULPS: f64 = 2.0 * NET_ULPS;
+
+/// Points from depth: p = d K^-1 (u, v, 1) turned into the world frame. A relative error e_d
+/// of a pixel's depth moves its point by e_d |p|, and the cameras (within NET_ULPS of their
+/// range) turn and scale the ray by about as much again; so the error per point, relative to
+/// the point's own norm, is within the depth's per-pixel relative bound plus the cameras'.
+const POINT_REL_ULPS: f64 = DEPTH_REL_ULPS + 2.0 * NET_ULPS;
+
+/// Depth relative to each pixel's own depth: depth = exp(x) of the head output x, so an error
+/// of x within NET_ULPS of its range (|x| <= ln 14 < 3 here) is a relative depth error of the
+/// same absolute size, exp's rounding adding a u.
+const DEPTH_REL_ULPS: f64 = 3.0 * NET_ULPS;
+
+/// The unprojection alone, from the oracle's own depth and cameras: the reference does it in
+/// f64 and rounds to f32 once, the port likewise, so they agree to a few roundings per point.
+const UNPROJECT_REL_ULPS: f64 = 8.0;
+
+/// max_i |a_i - b_i| / |b_i| over the points (the last axis is x, y, z) or pixels, in u.
+fn per_item_rel_ulps(a: &Tensor, b: &Tensor, last_axis_is_vector: bool) -> f64 {
+    let (a, b) = (a.to_kind(Kind::Double), b.to_kind(Kind::Double));
+    let (err, norm) = if last_axis_is_vector {
+        (
+            (&a - &b)
+                .square()
+                .sum_dim_intlist(-1, false, Kind::Double)
+                .sqrt(),
+            b.square().sum_dim_intlist(-1, false, Kind::Double).sqrt(),
+        )
+    } else {
+        ((&a - &b).abs(), b.abs())
+    };
+    f64::try_from((err / norm.clamp_min(1e-30)).max()).unwrap() / U
 }
 
 fn tiny_model() -> (VarStore, Vggt) {
@@ -67,14 +116,48 @@ fn case(model: &Vggt, o: &HashMap<String, Tensor>, prefix: &str) {
     ]);
     assert_eq!(got.len(), 17, "every oracle tensor is compared");
     let mut failed = Vec::new();
+    let mut check = |name: &str, e: f64, bound: f64, unit: &str| {
+        eprintln!("{prefix}.{name}: {e:.1} u {unit} (bound {bound})");
+        if e.is_nan() || e > bound {
+            failed.push(format!("{name} {e:.1} u {unit} > {bound}"));
+        }
+    };
     for (name, t) in got {
-        let err = max_abs(t, get(&name));
-        report(&format!("{prefix}.{name}"), err);
-        if err.is_nan() || err > TOL {
-            failed.push(format!("{name} {err:.2e}"));
+        let want = get(&name);
+        let of_range = "of the range";
+        match name.as_str() {
+            "intrinsic" => check(&name, range_ulps(t, want), INTRINSIC_ULPS, of_range),
+            "points_from_depth" => {
+                check(
+                    &name,
+                    per_item_rel_ulps(t, want, true),
+                    POINT_REL_ULPS,
+                    "per point",
+                );
+            }
+            "depth" => {
+                check(&name, range_ulps(t, want), NET_ULPS, of_range);
+                check(
+                    "depth per pixel",
+                    per_item_rel_ulps(t, want, false),
+                    DEPTH_REL_ULPS,
+                    "per pixel",
+                );
+            }
+            _ => check(&name, range_ulps(t, want), NET_ULPS, of_range),
         }
     }
-    assert!(failed.is_empty(), "case {prefix} over {TOL:e}: {failed:?}");
+    // The unprojection alone, on the oracle's own depth and cameras.
+    let alone =
+        unproject_depth_map_to_point_map(get("depth"), get("extrinsic"), get("intrinsic")).unwrap();
+    let e = per_item_rel_ulps(&alone, get("points_from_depth"), true);
+    check(
+        "unprojection of the oracle's depth",
+        e,
+        UNPROJECT_REL_ULPS,
+        "per point",
+    );
+    assert!(failed.is_empty(), "case {prefix}: {failed:?}");
 }
 
 #[test]
@@ -99,10 +182,15 @@ fn vggt_tiny_heads_in_chunks() {
     weights::load(&vs, &fixture().join("weights.safetensors"), &[]).unwrap();
     let o = oracle();
     let out = tch::no_grad(|| model.forward(&o["a.images"])).unwrap();
-    let err =
-        max_abs(&out.depth, &o["a.depth"]).max(max_abs(&out.world_points, &o["a.world_points"]));
-    report("a.depth+world_points, chunks of 1", err);
-    assert!(err <= TOL);
+    // The same kernels as one chunk, but convolutions over fewer frames may take other
+    // blockings: the network bound.
+    assert_range_ulps("a.depth, chunks of 1", &out.depth, &o["a.depth"], NET_ULPS);
+    assert_range_ulps(
+        "a.world_points, chunks of 1",
+        &out.world_points,
+        &o["a.world_points"],
+        NET_ULPS,
+    );
 }
 
 #[test]

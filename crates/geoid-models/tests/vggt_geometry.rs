@@ -94,17 +94,26 @@ fn tiny_case_a(precision: Precision) -> (Geometry, std::collections::HashMap<Str
 fn geometry_from_the_tiny_model_holds_its_outputs_and_reads_back_identically() {
     let (g, o) = tiny_case_a(Precision::F32);
     let flat = |t: &Tensor| Vec::<f32>::try_from(t.to_kind(Kind::Float).flatten(0, -1)).unwrap();
-    let err = |a: &[f32], b: &[f32]| {
-        a.iter()
+    // Against the reference: the network bound of `vggt.rs` (256 u of each tensor's range, a
+    // random walk of the kernels' rounding differences through the tiny model's ~40 matmuls).
+    let range_ulps = |a: &[f32], b: &[f32]| {
+        let err = a
+            .iter()
             .zip(b)
             .map(|(x, y)| (x - y).abs())
-            .fold(0.0f32, f32::max)
+            .fold(0.0f32, f32::max);
+        let scale = b.iter().map(|y| y.abs()).fold(0.0f32, f32::max);
+        err as f64 / (common::U * scale as f64)
     };
-    let e = err(&g.depth, &flat(&o["a.depth"]));
-    eprintln!("depth max abs error {e:.2e}");
-    assert!(e < 1e-4);
-    assert!(err(&g.world_points, &flat(&o["a.world_points"])) < 1e-4);
-    assert!(err(&g.world_points_conf, &flat(&o["a.world_points_conf"])) < 1e-4);
+    for (name, got) in [
+        ("depth", &g.depth),
+        ("world_points", &g.world_points),
+        ("world_points_conf", &g.world_points_conf),
+    ] {
+        let e = range_ulps(got, &flat(&o[&format!("a.{name}")]));
+        eprintln!("{name}: {e:.1} u of the range");
+        assert!(e <= 256.0, "{name}: {e:.1} u of the range");
+    }
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("geometry.safetensors");
     file::write(&path, &g).unwrap();

@@ -12,9 +12,9 @@ use serde::Serialize;
 use crate::inputs::write_json;
 use crate::progress::bar;
 
-/// Benchmarks.
+/// The benchmarks that need no model (`geoid-torch` adds those of the models).
 #[derive(Subcommand)]
-pub enum Bench {
+pub enum CoreBench {
     /// Phase 2 end to end (load, filter, voxel size, voxels, consensus, visibility, targets)
     /// on synthetic scenes of 518x392 geometry and 512-wide predictions, each run in a fresh
     /// `geoid consensus` process so that peak memory is per run.
@@ -22,14 +22,6 @@ pub enum Bench {
     /// Held-out MAD vs view count on a rendered scene (true and perturbed geometry), with the
     /// consensus values written at their targets and their error against the true maps.
     Consistency(Box<super::bench_consistency::ConsistencyBench>),
-    /// Seconds per UNet call and per VAE decode of the full-size SD2 configuration (random
-    /// weights, no checkpoint needed); `scripts/bench-diffusion.sh` puts diffusers next to it.
-    Diffusion(super::bench_models::DiffusionBench),
-    /// Seconds per view of Marigold's unguided and guided passes (full-size architecture,
-    /// random weights, random targets): the cost of phase 3.
-    Guidance(super::bench_models::GuidanceBench),
-    /// Seconds and peak memory of the full-size VGGT-1B architecture (random weights).
-    Vggt(super::bench_models::VggtBench),
 }
 
 /// Options of `geoid bench consensus`.
@@ -71,7 +63,7 @@ struct Row {
 }
 
 /// Median (NaN for no values); the benchmarks report medians.
-pub(super) fn median(mut v: Vec<f64>) -> f64 {
+pub fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     if n == 0 {
@@ -84,22 +76,12 @@ pub(super) fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// Runs a benchmark.
-pub fn run(b: Bench) -> Result<()> {
-    match b {
-        Bench::Consensus(a) => consensus(a),
-        Bench::Consistency(a) => super::bench_consistency::run(*a),
-        Bench::Diffusion(a) => super::bench_models::run(a),
-        Bench::Guidance(a) => super::bench_models::guidance(a),
-        Bench::Vggt(a) => super::bench_models::vggt(a),
-    }
-}
-
-fn consensus(a: ConsensusBench) -> Result<()> {
+/// Runs `geoid bench consensus`.
+pub fn consensus(a: ConsensusBench) -> Result<()> {
     if a.runs == 0 || a.views.is_empty() {
         bail!("--runs and --views must not be empty");
     }
-    let exe = std::env::current_exe().context("locating the geoid binary")?;
+    let exe = crate::forward::engine_free_exe()?;
     let (workdir, remove) = match &a.workdir {
         Some(d) => (d.clone(), false),
         None => (

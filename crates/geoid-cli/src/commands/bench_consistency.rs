@@ -24,10 +24,6 @@ use crate::inputs::{read_predictions, write_json};
 use crate::plot::{Figure, Panel, Series};
 use crate::progress::bar;
 use geoid_core::evaluation::quality::{quality, Quality};
-use geoid_models::device::{parse_device, Precision};
-use geoid_models::guidance::GuidanceConfig;
-use geoid_models::predict::{list_images, InputImage, NoiseSource};
-use geoid_models::predictor::{model_root, Predictor, PredictorOptions};
 use std::time::Instant;
 
 /// Options of `geoid bench consistency`.
@@ -61,7 +57,7 @@ pub struct ConsistencyBench {
     /// of those views by that consensus (the whole method per subset). `pixel` needs no
     /// download; the others take --weights.
     #[arg(long, value_enum, conflicts_with = "predictions")]
-    pub model: Option<super::predict::Model>,
+    pub model: Option<super::options::Model>,
     /// The model folder or Hub id (default: the model's own; pixel: the embedded model).
     #[arg(long, value_name = "DIR|HUB_ID", requires = "model")]
     pub weights: Option<String>,
@@ -78,7 +74,7 @@ pub struct ConsistencyBench {
     #[arg(long, default_value = "auto")]
     pub device: String,
     #[command(flatten)]
-    pub guide: super::guide::GuideArgs,
+    pub guide: super::options::GuideArgs,
     /// Writes `consistency.md`, `.json`, `.png` and `.svg` here.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -256,7 +252,7 @@ struct Report {
     scene: String,
     predictor: String,
     #[serde(skip_serializing_if = "Option::is_none")]
-    model: Option<ModelRun>,
+    model: Option<serde_json::Value>,
     simulated: Option<SimulatedConfig>,
     perturbation: Perturbation,
     consensus: consensus::ConsensusConfig,
@@ -264,93 +260,21 @@ struct Report {
     runs: BTreeMap<String, Vec<SubsetResult>>,
 }
 
-/// The settings of a predictor run by the benchmark.
-#[derive(Serialize)]
-struct ModelRun {
-    model: &'static str,
-    weights: String,
-    steps: usize,
-    resolution: i64,
-    noise_seed: u64,
-    optimizer: String,
-    lr: f64,
-    guide_from: f64,
-    grad_through_unet: bool,
-    seconds_unguided: f64,
-    seconds_guided: f64,
-    guided_views: usize,
-}
+/// Loads the predictor of `--model` for a scene.
+pub type LoadModel =
+    fn(&ConsistencyBench, super::options::Model, &Scene) -> Result<Box<dyn SceneModel>>;
 
-/// A predictor the benchmark runs itself.
-struct Runner {
-    model: Predictor,
-    images: Vec<InputImage>,
-    opts: PredictorOptions,
-    guidance: GuidanceConfig,
-    noise_seed: u64,
-    seconds_guided: f64,
-    guided_views: usize,
-}
-
-impl Runner {
-    fn load(a: &ConsistencyBench, model: super::predict::Model, scene: &Scene) -> Result<Self> {
-        let kind = model.kind();
-        let device = parse_device(&a.device)?;
-        let root = model_root(kind, a.weights.as_deref())?;
-        let predictor = Predictor::load(kind, &root, device, Precision::F32, None)?;
-        let listed = list_images(&scene.dir.join("images"))?;
-        let images = scene
-            .views
-            .iter()
-            .map(|v| {
-                listed
-                    .iter()
-                    .find(|i| i.name == v.name)
-                    .cloned()
-                    .with_context(|| format!("the scene has no image of view {}", v.name))
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let opts = PredictorOptions {
-            steps: Some(a.steps.unwrap_or(kind.paper_steps())),
-            resolution: Some(a.resolution.unwrap_or(kind.paper_resolution())),
-            ensemble: 1,
-            batch_size: 1,
-            aovs: Vec::new(),
-        };
-        Ok(Self {
-            model: predictor,
-            images,
-            opts,
-            guidance: a.guide.config(kind)?,
-            noise_seed: a.noise_seed,
-            seconds_guided: 0.0,
-            guided_views: 0,
-        })
-    }
-
+/// A predictor the benchmark runs itself (`--model`): implemented by `geoid-torch`, which
+/// owns the models, so this benchmark and its scoring stay engine-free.
+pub trait SceneModel {
+    /// The predictor's name in the report.
+    fn name(&self) -> String;
     /// The unguided predictions of every view of the scene.
-    fn predict(&self, scene: &Scene) -> Result<Predictions> {
-        let mut noise = NoiseSource::Seeded(self.noise_seed);
-        let pb = bar(self.images.len() as u64, "unguided pass");
-        let out = self
-            .model
-            .predict(&self.images, &self.opts, &mut noise, |_| pb.inc(1))?;
-        pb.finish_and_clear();
-        Ok(out.predictions.matched_to(&scene.views, &scene.dir)?)
-    }
-
-    /// The guided predictions of the views of `c` (the subset `idx`).
-    fn guide(&mut self, c: &Consensus, idx: &[usize]) -> Result<Predictions> {
-        let t = Instant::now();
-        let mut noise = NoiseSource::Seeded(self.noise_seed);
-        let images: Vec<InputImage> = idx.iter().map(|&i| self.images[i].clone()).collect();
-        let (out, _) =
-            self.model
-                .guide(&images, c, &self.opts, &self.guidance, &mut noise, |_| {})?;
-        self.seconds_guided += t.elapsed().as_secs_f64();
-        self.guided_views += idx.len();
-        Ok(out.predictions)
-    }
+    fn predict(&mut self, scene: &Scene) -> Result<Predictions>;
+    /// The guided predictions of the views of `c` (the scene's views `idx`).
+    fn guide(&mut self, c: &Consensus, idx: &[usize]) -> Result<Predictions>;
+    /// The settings and timings of the runs, for the report (`seconds_unguided` measured here).
+    fn report(&self, seconds_unguided: f64) -> serde_json::Value;
 }
 
 /// The seeded subsets of `v` of `total` views.
@@ -369,7 +293,7 @@ fn read_over(scene: &Scene, path: &Path) -> Result<Predictions> {
 }
 
 /// Runs the benchmark.
-pub fn run(a: ConsistencyBench) -> Result<()> {
+pub fn run(a: ConsistencyBench, load: Option<LoadModel>) -> Result<()> {
     if a.views.is_empty() || a.subsets == 0 {
         bail!("--views and --subsets must not be empty");
     }
@@ -382,11 +306,17 @@ pub fn run(a: ConsistencyBench) -> Result<()> {
         );
     }
     let sim = a.simulated.config();
-    let mut runner = a.model.map(|m| Runner::load(&a, m, &scene)).transpose()?;
+    let mut runner = match (a.model, load) {
+        (Some(m), Some(load)) => Some(load(&a, m, &scene)?),
+        (Some(_), None) => {
+            bail!("--model needs the model binary: run it as `geoid bench consistency`")
+        }
+        (None, _) => None,
+    };
     let t_unguided = Instant::now();
-    let (input, predictor) = match (&a.predictions, &runner) {
+    let (input, predictor) = match (&a.predictions, &mut runner) {
         (Some(p), _) => (read_over(&scene, p)?, p.display().to_string()),
-        (None, Some(r)) => (r.predict(&scene)?, r.model.kind().name().to_string()),
+        (None, Some(r)) => (r.predict(&scene)?, r.name()),
         (None, None) => (
             sim.predict(&scene)?,
             "simulated predictor (not a model)".to_string(),
@@ -462,23 +392,7 @@ pub fn run(a: ConsistencyBench) -> Result<()> {
         }
     }
     pb.finish_and_clear();
-    let model = runner.as_ref().map(|r| ModelRun {
-        model: r.model.kind().name(),
-        weights: a
-            .weights
-            .clone()
-            .unwrap_or_else(|| r.model.kind().hub_id().unwrap_or("embedded").to_string()),
-        steps: r.opts.steps.unwrap_or_default(),
-        resolution: r.opts.resolution.unwrap_or_default(),
-        noise_seed: r.noise_seed,
-        optimizer: format!("{:?}", r.guidance.optimizer),
-        lr: r.guidance.lr,
-        guide_from: r.guidance.guide_from,
-        grad_through_unet: r.guidance.grad_through_unet,
-        seconds_unguided,
-        seconds_guided: r.seconds_guided,
-        guided_views: r.guided_views,
-    });
+    let model = runner.as_ref().map(|r| r.report(seconds_unguided));
     let report = Report {
         scene: a.scene.display().to_string(),
         predictor,

@@ -9,8 +9,8 @@ use geoid_core::geometry::export::{
 };
 use geoid_core::geometry::Geometry;
 use geoid_core::io::image::read_image;
+use geoid_core::io::photos::list_images;
 use geoid_core::map::Map;
-use geoid_models::predict::list_images;
 
 use crate::inputs::{check_output, read_geometry};
 

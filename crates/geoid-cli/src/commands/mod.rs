@@ -1,16 +1,11 @@
-//! One module per subcommand.
+//! One module per engine-free subcommand, plus the argument groups the model commands share
+//! with them.
 
 pub mod bench;
 pub mod bench_consistency;
-pub mod bench_models;
 pub mod consensus;
-pub mod demo;
 pub mod eval;
 pub mod export;
-pub mod geometry;
-pub mod guide;
-pub mod predict;
-pub mod run;
+pub mod options;
 pub mod scene;
 pub mod synth;
-pub mod train;

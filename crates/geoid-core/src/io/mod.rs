@@ -4,6 +4,7 @@ pub mod atomic;
 pub mod image;
 pub mod manifest;
 pub mod npy;
+pub mod photos;
 pub mod resample;
 pub mod safetensors;
 pub mod views;

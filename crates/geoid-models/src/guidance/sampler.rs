@@ -9,8 +9,7 @@ use super::optimizer::{LatentOptimizer, OptimizerKind};
 use crate::error::{Error, Result};
 use crate::schedulers::DdimScheduler;
 
-/// Share of the steps left unguided at the start (paper: guidance on the last 80 %).
-pub const GUIDE_FROM: f64 = 0.2;
+pub use geoid_core::guidance::GUIDE_FROM;
 
 /// What a predictor must provide to be guided.
 pub trait GuidedModel {

@@ -59,3 +59,30 @@ pub fn model_copy_of(fixture: &Path) -> tempfile::TempDir {
     copy_dir(&fixture.join("model"), dir.path());
     dir
 }
+
+/// f32's unit roundoff u = 2^-24: one correctly rounded operation moves a value by at most u
+/// of itself. The float bounds of these tests are written as multiples of it (see each test
+/// for the derivation), never as numbers one machine happened to give.
+pub const U: f64 = f32::EPSILON as f64 / 2.0;
+
+/// The largest |a - b| over the tensor, in units of u times the reference's largest magnitude
+/// (`max|b|`): an error "in ulps of the value range". libtorch's kernels (AVX-512, AVX2, the
+/// default path) sum in different orders, so results agree only to a few such ulps, growing
+/// with the length of the sums and the depth of the network.
+pub fn range_ulps(a: &tch::Tensor, b: &tch::Tensor) -> f64 {
+    let scale = f64::try_from(b.to_kind(tch::Kind::Double).abs().max()).unwrap();
+    max_abs(a, b) / (U * scale.max(f64::MIN_POSITIVE))
+}
+
+/// Asserts `range_ulps(got, want) <= bound` and prints the measured figure (`--nocapture`).
+pub fn assert_range_ulps(name: &str, got: &tch::Tensor, want: &tch::Tensor, bound: f64) {
+    let e = range_ulps(got, want);
+    eprintln!(
+        "{name}: {e:.1} u of the range (bound {bound:.0}), max abs {:.2e}",
+        max_abs(got, want)
+    );
+    assert!(
+        e <= bound,
+        "{name}: {e:.1} u of the range, over the bound of {bound} u"
+    );
+}

@@ -12,11 +12,13 @@ use geoid_models::device::{check_precision, parse_device, Precision};
 use geoid_models::models::unet::{UNet2DConditionModel, UNetConfig};
 use geoid_models::models::vae::{AutoencoderKL, VaeConfig};
 use geoid_models::predictor::{Predictor, PredictorKind};
+
+use crate::predict::ModelKind;
 use geoid_models::tch::{self, nn::VarStore, Device, Tensor};
 use serde::Serialize;
 
-use super::bench::median;
-use crate::inputs::write_json;
+use geoid_cli::commands::bench::median;
+use geoid_cli::inputs::write_json;
 
 /// Options of `geoid bench diffusion`.
 #[derive(clap::Args)]
@@ -151,7 +153,7 @@ pub struct GuidanceBench {
     /// The predictor's architecture: Marigold (one joint pass) or RGB<->X (one pass, of
     /// albedo, timed: its time is per view and modality).
     #[arg(long, value_enum, default_value = "marigold-iid-appearance")]
-    pub model: super::predict::Model,
+    pub model: geoid_cli::commands::options::Model,
     /// DDIM steps (default: the paper's, 10 for Marigold, 50 for RGB<->X).
     #[arg(long)]
     pub steps: Option<usize>,
@@ -339,7 +341,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
         median_unguided_seconds: mu,
         median_guided_seconds: mg,
         ratio: mg / mu,
-        peak_rss_mb: crate::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
+        peak_rss_mb: geoid_cli::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
     };
     println!(
         "{}, {} px (latent {l}x{l}), {steps} steps: unguided {mu:.2} s, guided {mg:.2} s per view{}, ratio {:.2}, peak RSS {} MB",
@@ -433,7 +435,7 @@ pub fn vggt(a: VggtBench) -> Result<()> {
             runs: all.len(),
             median_seconds: median(all.clone()),
             all_seconds: all,
-            peak_rss_mb: crate::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
+            peak_rss_mb: geoid_cli::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
         };
         println!(
             "VGGT-1B, {s} frames of {}x{}: {:.2} s (median of {}), peak RSS {} MB",

@@ -12,8 +12,8 @@ use geoid_models::pipelines::vggt::{preprocess, weights_file, Mode, VggtGeometry
 use geoid_models::predict::{list_images, InputImage};
 use geoid_models::tch::Device;
 
-use crate::inputs::check_output;
-use crate::progress::spinner;
+use geoid_cli::inputs::check_output;
+use geoid_cli::progress::spinner;
 
 /// How images meet the VGGT grid.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]

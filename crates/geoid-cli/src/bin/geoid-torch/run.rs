@@ -17,12 +17,13 @@ use geoid_models::pipelines::vggt::{weights_file, VGGT_1B};
 use geoid_models::predict::{list_images, InputImage};
 use serde::Serialize;
 
-use super::consensus::Settings;
-use super::geometry::VggtArgs;
-use super::guide::GuideArgs;
-use super::predict::{write_predictions, Loaded, ModelArgs};
-use crate::inputs::{check_output, read_geometry, read_predictions, write_json};
-use crate::progress::{bar, spinner};
+use crate::geometry::VggtArgs;
+use crate::guide::GuideConfig;
+use crate::predict::{write_predictions, Loaded, ModelArgs};
+use geoid_cli::commands::consensus::Settings;
+use geoid_cli::commands::options::GuideArgs;
+use geoid_cli::inputs::{check_output, read_geometry, read_predictions, write_json};
+use geoid_cli::progress::{bar, spinner};
 
 /// Writes OUT/geometry.safetensors (the views used), OUT/unguided/ and OUT/guided/ (per-view
 /// EXR + PNG and predictions.safetensors), OUT/consensus.safetensors (+ .json),
@@ -332,7 +333,7 @@ pub fn run(a: Args) -> Result<()> {
             })?;
             let path = out.join("consensus.safetensors");
             consensus_file::write(&path, &c)?;
-            c.summary.peak_rss_bytes = crate::inputs::peak_rss_bytes();
+            c.summary.peak_rss_bytes = geoid_cli::inputs::peak_rss_bytes();
             consensus_file::write_summary(&path, &c.summary)?;
             pb.finish_and_clear();
             Ok(())
@@ -415,7 +416,7 @@ pub fn run(a: Args) -> Result<()> {
         skipped: stages.skipped,
     };
     write_json(&a.out.join("summary.json"), &summary)?;
-    let table: Vec<crate::report::Row> = summary
+    let table: Vec<geoid_cli::report::Row> = summary
         .consistency
         .iter()
         .map(|(m, r)| (m.clone(), r.unguided_mad, r.guided_mad, r.change_percent))
@@ -437,7 +438,7 @@ pub fn run(a: Args) -> Result<()> {
         .iter()
         .filter_map(|v| images.iter().find(|i| i.name == v.name).cloned())
         .collect();
-    crate::report::write(&a.out, &by_name, &unguided, &guided, &table, &settings)?;
+    geoid_cli::report::write(&a.out, &by_name, &unguided, &guided, &table, &settings)?;
     eprintln!(
         "outputs in {}: guided/, unguided/, consensus.safetensors, summary.json, report.html",
         a.out.display()

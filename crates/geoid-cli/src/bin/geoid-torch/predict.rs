@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use geoid_cli::commands::options::Model;
 use geoid_core::io::image::{write_exr, write_png, PngBits};
 use geoid_core::predictions;
 use geoid_core::predictions::folder::FolderWriteOptions;
@@ -15,26 +16,17 @@ use geoid_models::predict::{list_images, InputImage, NoiseSource, PredictOutput}
 use geoid_models::predictor::{model_root, Predictor, PredictorKind, PredictorOptions};
 use serde::Serialize;
 
-use crate::inputs::{check_output, write_json};
-use crate::progress::bar;
+use geoid_cli::inputs::{check_output, write_json};
+use geoid_cli::progress::bar;
 
-/// The predictors.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum Model {
-    /// Marigold IID Appearance v1.1 (prs-eth/marigold-iid-appearance-v1-1): albedo, roughness
-    /// and metallicity from one pass.
-    #[value(alias = "marigold")]
-    MarigoldIidAppearance,
-    /// RGB<->X (zheng95z/rgb-to-x): one text-conditioned pass per modality (--modalities).
-    Rgbx,
-    /// geoid's small pixel-space model (2 M parameters, 96 px), trained on procedural renders
-    /// and embedded in the binary: the whole method with no download, in seconds on a CPU.
-    Pixel,
+/// The predictor's library name for the command line's choice.
+pub trait ModelKind {
+    /// The library's name for it.
+    fn kind(self) -> PredictorKind;
 }
 
-impl Model {
-    /// The library's name for it.
-    pub fn kind(self) -> PredictorKind {
+impl ModelKind for Model {
+    fn kind(self) -> PredictorKind {
         match self {
             Model::MarigoldIidAppearance => PredictorKind::Marigold,
             Model::Rgbx => PredictorKind::RgbX,

@@ -7,43 +7,23 @@ use std::time::Instant;
 
 use anyhow::{bail, Result};
 use geoid_core::consensus::file as consensus_file;
-use geoid_models::guidance::{GuidanceConfig, OptimizerKind, GUIDE_FROM};
+use geoid_models::guidance::{GuidanceConfig, OptimizerKind};
 use geoid_models::predictor::PredictorKind;
 use serde::Serialize;
 
-use super::predict::{write_predictions, ModelArgs};
-use crate::inputs::{check_output, write_json};
-use crate::progress::bar;
+use crate::predict::{write_predictions, ModelArgs};
+use geoid_cli::commands::options::{GuideArgs, Optimizer};
+use geoid_cli::inputs::{check_output, write_json};
+use geoid_cli::progress::bar;
 
-/// The latent update.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum Optimizer {
-    /// Adam (betas 0.9, 0.999), moments kept over the view's trajectory: the paper's.
-    Adam,
-    /// x <- x - lr * grad (eq. 4 as written).
-    Sgd,
-}
-
-/// Guidance settings (shared with `geoid run`).
-#[derive(clap::Args, Clone)]
-pub struct GuideArgs {
-    /// The latent update.
-    #[arg(long, value_enum, default_value = "adam")]
-    pub optimizer: Optimizer,
-    /// Learning rate (default: the paper's, 50 for Marigold and 10 for RGB<->X).
-    #[arg(long)]
-    pub lr: Option<f64>,
-    /// Share of the steps left unguided at the start (paper: guidance on the last 80 %).
-    #[arg(long, default_value_t = GUIDE_FROM)]
-    pub guide_from: f64,
-    /// Backpropagate through the UNet (true) or treat its output as a constant (false).
-    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-    pub grad_through_unet: bool,
-}
-
-impl GuideArgs {
+/// The sampler's settings from the command line's.
+pub trait GuideConfig {
     /// The sampler's config for the predictor `kind`.
-    pub fn config(&self, kind: PredictorKind) -> Result<GuidanceConfig> {
+    fn config(&self, kind: PredictorKind) -> Result<GuidanceConfig>;
+}
+
+impl GuideConfig for GuideArgs {
+    fn config(&self, kind: PredictorKind) -> Result<GuidanceConfig> {
         if !(0.0..=1.0).contains(&self.guide_from) {
             bail!("--guide-from {} must lie in [0, 1]", self.guide_from);
         }

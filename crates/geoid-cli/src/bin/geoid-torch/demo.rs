@@ -15,9 +15,9 @@ use geoid_core::predictions::Modality;
 use geoid_core::{geometry, scene};
 use serde::Serialize;
 
-use super::bench_consistency::PerturbArgs;
-use crate::inputs::{check_output, read_predictions, write_json};
-use crate::plot::{Figure, Panel, Series};
+use geoid_cli::commands::bench_consistency::PerturbArgs;
+use geoid_cli::inputs::{check_output, read_predictions, write_json};
+use geoid_cli::plot::{Figure, Panel, Series};
 
 /// Writes `OUT/geometry.safetensors` (the perturbed geometry), `OUT/v<V>/` (one `geoid run` per
 /// view count: predictions, consensus, report.html), OUT/demo.md and demo.json (the table),
@@ -44,7 +44,7 @@ pub struct Args {
 #[derive(Parser)]
 struct RunCommand {
     #[command(flatten)]
-    args: super::run::Args,
+    args: crate::run::Args,
 }
 
 #[derive(Serialize)]
@@ -91,7 +91,7 @@ pub fn run(a: Args) -> Result<()> {
             "--device".into(),
             a.device.clone().into(),
         ];
-        super::run::run(RunCommand::try_parse_from(args)?.args)?;
+        crate::run::run(RunCommand::try_parse_from(args)?.args)?;
         let c = consensus_file::read(&out.join("consensus.safetensors"))?;
         let gt = truth.clone().matched_to(&c.views, &a.scene.join("gt"))?;
         let score = |dir: &str| -> Result<(BTreeMap<String, f64>, Quality)> {

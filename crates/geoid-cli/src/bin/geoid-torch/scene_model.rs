@@ -1,0 +1,142 @@
+//! The predictor of `geoid bench consistency --model`: the engine-free benchmark scores what
+//! this runs.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use geoid_cli::commands::bench_consistency::{ConsistencyBench, SceneModel};
+use geoid_cli::commands::options::Model;
+use geoid_cli::progress::bar;
+use geoid_core::consensus::Consensus;
+use geoid_core::predictions::Predictions;
+use geoid_core::scene::Scene;
+use geoid_models::device::{parse_device, Precision};
+use geoid_models::guidance::GuidanceConfig;
+use geoid_models::predict::{list_images, InputImage, NoiseSource};
+use geoid_models::predictor::{model_root, Predictor, PredictorOptions};
+use serde::Serialize;
+
+use crate::guide::GuideConfig;
+use crate::predict::ModelKind;
+
+/// The benchmark's [`geoid_cli::commands::bench_consistency::LoadModel`]: `model` for the scene's photos.
+pub fn load(a: &ConsistencyBench, model: Model, scene: &Scene) -> Result<Box<dyn SceneModel>> {
+    Ok(Box::new(Runner::load(a, model, scene)?))
+}
+
+/// The settings of a predictor run by the benchmark.
+#[derive(Serialize)]
+struct ModelRun {
+    model: &'static str,
+    weights: String,
+    steps: usize,
+    resolution: i64,
+    noise_seed: u64,
+    optimizer: String,
+    lr: f64,
+    guide_from: f64,
+    grad_through_unet: bool,
+    seconds_unguided: f64,
+    seconds_guided: f64,
+    guided_views: usize,
+}
+
+/// A predictor run by `geoid bench consistency --model`.
+struct Runner {
+    model: Predictor,
+    weights: String,
+    images: Vec<InputImage>,
+    opts: PredictorOptions,
+    guidance: GuidanceConfig,
+    noise_seed: u64,
+    seconds_guided: f64,
+    guided_views: usize,
+}
+
+impl Runner {
+    /// Loads `model` with the benchmark's settings and finds the scene's photos.
+    fn load(a: &ConsistencyBench, model: Model, scene: &Scene) -> Result<Self> {
+        let kind = model.kind();
+        let device = parse_device(&a.device)?;
+        let root = model_root(kind, a.weights.as_deref())?;
+        let predictor = Predictor::load(kind, &root, device, Precision::F32, None)?;
+        let listed = list_images(&scene.dir.join("images"))?;
+        let images = scene
+            .views
+            .iter()
+            .map(|v| {
+                listed
+                    .iter()
+                    .find(|i| i.name == v.name)
+                    .cloned()
+                    .with_context(|| format!("the scene has no image of view {}", v.name))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let opts = PredictorOptions {
+            steps: Some(a.steps.unwrap_or(kind.paper_steps())),
+            resolution: Some(a.resolution.unwrap_or(kind.paper_resolution())),
+            ensemble: 1,
+            batch_size: 1,
+            aovs: Vec::new(),
+        };
+        Ok(Self {
+            model: predictor,
+            weights: a
+                .weights
+                .clone()
+                .unwrap_or_else(|| kind.hub_id().unwrap_or("embedded").to_string()),
+            images,
+            opts,
+            guidance: a.guide.config(kind)?,
+            noise_seed: a.noise_seed,
+            seconds_guided: 0.0,
+            guided_views: 0,
+        })
+    }
+}
+
+impl SceneModel for Runner {
+    fn name(&self) -> String {
+        self.model.kind().name().to_string()
+    }
+
+    fn predict(&mut self, scene: &Scene) -> Result<Predictions> {
+        let mut noise = NoiseSource::Seeded(self.noise_seed);
+        let pb = bar(self.images.len() as u64, "unguided pass");
+        let out = self
+            .model
+            .predict(&self.images, &self.opts, &mut noise, |_| pb.inc(1))?;
+        pb.finish_and_clear();
+        Ok(out.predictions.matched_to(&scene.views, &scene.dir)?)
+    }
+
+    fn guide(&mut self, c: &Consensus, idx: &[usize]) -> Result<Predictions> {
+        let t = Instant::now();
+        let mut noise = NoiseSource::Seeded(self.noise_seed);
+        let images: Vec<InputImage> = idx.iter().map(|&i| self.images[i].clone()).collect();
+        let (out, _) =
+            self.model
+                .guide(&images, c, &self.opts, &self.guidance, &mut noise, |_| {})?;
+        self.seconds_guided += t.elapsed().as_secs_f64();
+        self.guided_views += idx.len();
+        Ok(out.predictions)
+    }
+
+    fn report(&self, seconds_unguided: f64) -> serde_json::Value {
+        let run = ModelRun {
+            model: self.model.kind().name(),
+            weights: self.weights.clone(),
+            steps: self.opts.steps.unwrap_or_default(),
+            resolution: self.opts.resolution.unwrap_or_default(),
+            noise_seed: self.noise_seed,
+            optimizer: format!("{:?}", self.guidance.optimizer),
+            lr: self.guidance.lr,
+            guide_from: self.guidance.guide_from,
+            grad_through_unet: self.guidance.grad_through_unet,
+            seconds_unguided,
+            seconds_guided: self.seconds_guided,
+            guided_views: self.guided_views,
+        };
+        serde_json::to_value(run).unwrap_or_default()
+    }
+}

@@ -1,0 +1,112 @@
+//! What both binaries share around the commands: the engine-free subcommands, logging, and
+//! how errors reach the user.
+
+use std::process::ExitCode;
+
+use clap::Subcommand;
+use tracing_subscriber::EnvFilter;
+
+use crate::commands;
+
+/// The subcommands that need no tensor engine, with their help; both binaries list them.
+#[derive(Subcommand)]
+pub enum CoreCommand {
+    /// Phase 2: voxel consensus and per-view guidance targets from geometry + predictions.
+    ///
+    /// Pools the confident 3D points of all views, groups them into voxels of alpha x the median
+    /// nearest-neighbour distance, takes per voxel the weighted median (eq. 1) of the views'
+    /// initial predictions and its MAD, holds out a share of voxels for evaluation, and writes
+    /// for every view the targets of the voxels it sees (eq. 2), outliers excluded. OUT holds
+    /// voxels, consensus, targets and the depth maps and cameras; OUT with `.json` the counts
+    /// and seconds per stage. Defaults are the paper's.
+    Consensus(commands::consensus::Args),
+    /// Score any predictions for cross-view consistency on a consensus file's voxels (and
+    /// against ground truth with --gt).
+    ///
+    /// For every held-out voxel (or every voxel with `--voxels all`) and the views where it is
+    /// visible, the median absolute deviation of their values at the projected centre; averaged
+    /// over channels, then voxels. Lower is more consistent. Predictions from any method and at
+    /// any resolution are scored on the same correspondences, as long as their views carry the
+    /// consensus file's names (or come in its order).
+    Eval(commands::eval::Args),
+    /// Export geometry for other 3D tools (COLMAP text model with depth maps, PLY points).
+    #[command(subcommand)]
+    Export(commands::export::Export),
+    /// Write a synthetic scene (geometry, perturbed predictions, true maps) with known answers.
+    Synth(commands::synth::Args),
+    /// A rendered scene's true or perturbed geometry as a geometry file, and the simulated
+    /// predictor's maps (a simulation, not a model) as a predictions folder.
+    Scene(commands::scene::Args),
+}
+
+impl CoreCommand {
+    /// Runs the command.
+    pub fn run(self) -> anyhow::Result<()> {
+        match self {
+            CoreCommand::Consensus(a) => commands::consensus::run(a),
+            CoreCommand::Eval(a) => commands::eval::run(a),
+            CoreCommand::Export(e) => commands::export::run(e),
+            CoreCommand::Synth(a) => commands::synth::run(a),
+            CoreCommand::Scene(a) => commands::scene::run(a),
+        }
+    }
+}
+
+/// The log level of `-q` / `-v` (RUST_LOG overrides), on stderr.
+pub fn init_logging(quiet: bool, verbose: u8) {
+    let level = match (quiet, verbose) {
+        (true, _) => "warn",
+        (false, 0) => "info",
+        (false, 1) => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+}
+
+/// The exit code of a command's result, with the error and its causes on stderr.
+pub fn finish(result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The first line of libtorch's message in a tch panic (`... Err value: Torch("message\n
+/// Exception raised from ...")`, newlines escaped by Debug).
+pub fn torch_error_message(panic: &str) -> Option<&str> {
+    let start = panic.find("Torch(\"")? + "Torch(\"".len();
+    let rest = &panic[start..];
+    let end = [rest.find("\\n"), rest.find("\")")]
+        .into_iter()
+        .flatten()
+        .min()
+        .unwrap_or(rest.len());
+    Some(&rest[..end])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::torch_error_message;
+
+    #[test]
+    fn libtorch_panics_become_their_first_line() {
+        let p = r#"called `Result::unwrap()` on an `Err` value: Torch("CUDA out of memory. Tried to allocate 2.00 GiB\nException raised from malloc at c10/cuda/CUDACachingAllocator.cpp:1 (most recent call first):\nframe #0: ...")"#;
+        assert_eq!(
+            torch_error_message(p),
+            Some("CUDA out of memory. Tried to allocate 2.00 GiB")
+        );
+        assert_eq!(
+            torch_error_message(r#"Err value: Torch("short")"#),
+            Some("short")
+        );
+        assert_eq!(torch_error_message("index out of bounds"), None);
+    }
+}

@@ -1,0 +1,17 @@
+//! The engine-free half of the `geoid` command: argument definitions, the commands that need no
+//! tensor engine (consensus, eval, export, synth, scene, the consensus and consistency
+//! benchmarks), and the hand-over of model commands to `geoid-torch`.
+//!
+//! Two binaries are built from this package. `geoid` links nothing of libtorch, so it starts in
+//! a millisecond and installs with nothing but Rust; it runs every engine-free command itself
+//! and replaces itself by `geoid-torch` (the same command line) for the commands that run a
+//! model. `geoid-torch` (feature `models`, on by default) holds every command and links
+//! libtorch. Users only ever type `geoid`.
+
+pub mod cli;
+pub mod commands;
+pub mod forward;
+pub mod inputs;
+pub mod plot;
+pub mod progress;
+pub mod report;
