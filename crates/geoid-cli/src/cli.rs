@@ -61,22 +61,29 @@ pub fn init_logging(quiet: bool, verbose: u8) {
         _ => "trace",
     };
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(level));
-    tracing_subscriber::fmt()
+    // A second call in one process (the Python package runs commands in the interpreter's)
+    // keeps the first subscriber.
+    let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_target(false)
-        .init();
+        .try_init();
 }
 
-/// The exit code of a command's result, with the error and its causes on stderr.
-pub fn finish(result: anyhow::Result<()>) -> ExitCode {
+/// The exit code of a command's result (0 or 1), with the error and its causes on stderr.
+pub fn status(result: anyhow::Result<()>) -> u8 {
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => 0,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            1
         }
     }
+}
+
+/// [`status`] as a process exit code.
+pub fn finish(result: anyhow::Result<()>) -> ExitCode {
+    ExitCode::from(status(result))
 }
 
 /// The first line of libtorch's message in a tch panic (`... Err value: Torch("message\n

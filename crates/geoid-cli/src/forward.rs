@@ -81,12 +81,10 @@ fn on_path(name: &str) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
-/// Runs the model binary on this process's own arguments and does not come back unless it
-/// cannot be started.
-pub fn exec_torch() -> Result<std::convert::Infallible> {
-    let exe = torch_exe()?;
-    let args: Vec<OsString> = std::env::args_os().skip(1).collect();
-    exec(&exe, &args)
+/// Runs the model binary on `args` (the command line without the program's name) and does
+/// not come back unless it cannot be started.
+pub fn exec_torch(args: &[OsString]) -> Result<std::convert::Infallible> {
+    exec(&torch_exe()?, args)
 }
 
 #[cfg(unix)]

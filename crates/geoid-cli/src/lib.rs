@@ -10,6 +10,7 @@
 
 pub mod cli;
 pub mod commands;
+pub mod engine_free;
 pub mod forward;
 pub mod inputs;
 pub mod plot;

@@ -17,7 +17,9 @@ use crate::progress::bar;
 pub enum CoreBench {
     /// Phase 2 end to end (load, filter, voxel size, voxels, consensus, visibility, targets)
     /// on synthetic scenes of 518x392 geometry and 512-wide predictions, each run in a fresh
-    /// `geoid consensus` process so that peak memory is per run.
+    /// `geoid consensus` process so that peak memory is per run; the table gives the stages'
+    /// seconds measured inside the process and the whole process's wall time (start-up, file
+    /// reads and writes, exit), which is what a user waits for.
     Consensus(ConsensusBench),
     /// Held-out MAD vs view count on a rendered scene (true and perturbed geometry), with the
     /// consensus values written at their targets and their error against the true maps.
@@ -59,6 +61,10 @@ struct Row {
     median_seconds: StageSeconds,
     median_total_seconds: f64,
     all_total_seconds: Vec<f64>,
+    /// Wall time of the whole `geoid consensus` process, start-up and exit included: what a
+    /// user waits for.
+    median_process_seconds: f64,
+    all_process_seconds: Vec<f64>,
     median_peak_rss_mb: Option<f64>,
 }
 
@@ -101,7 +107,9 @@ pub fn consensus(a: ConsensusBench) -> Result<()> {
         let [geometry, predictions, _] = super::synth::write_scene(&dir, &config, false, false)?;
         let out = dir.join("consensus.safetensors");
         let mut summaries: Vec<Summary> = Vec::new();
+        let mut process_seconds = Vec::new();
         for _ in 0..a.runs {
+            let started = std::time::Instant::now();
             let status = Command::new(&exe)
                 .args(["-q", "consensus", "--geometry"])
                 .arg(&geometry)
@@ -112,6 +120,7 @@ pub fn consensus(a: ConsensusBench) -> Result<()> {
                 .stdout(std::process::Stdio::null())
                 .status()
                 .context("running geoid consensus")?;
+            process_seconds.push(started.elapsed().as_secs_f64());
             if !status.success() {
                 bail!("geoid consensus failed on {} views", v);
             }
@@ -140,6 +149,8 @@ pub fn consensus(a: ConsensusBench) -> Result<()> {
             },
             median_total_seconds: col(|s| s.total()),
             all_total_seconds: summaries.iter().map(|s| s.seconds.total()).collect(),
+            median_process_seconds: median(process_seconds.clone()),
+            all_process_seconds: process_seconds,
             median_peak_rss_mb: summaries
                 .iter()
                 .map(|s| s.peak_rss_bytes.map(|b| b as f64 / 1_048_576.0))
@@ -167,13 +178,13 @@ pub fn consensus(a: ConsensusBench) -> Result<()> {
 
 fn markdown(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| views | points | kept | voxels | visible pairs | load | filter | voxel size | voxels | consensus | visibility + targets | **total** | write | peak RSS MB |\n\
-         |---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| views | points | kept | voxels | visible pairs | load | filter | voxel size | voxels | consensus | visibility + targets | **total** | write | **process** | peak RSS MB |\n\
+         |---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for r in rows {
         let t = &r.median_seconds;
         s += &format!(
-            "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | **{:.3}** | {:.3} | {} |\n",
+            "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | **{:.3}** | {:.3} | **{:.3}** | {} |\n",
             r.views,
             r.points_in,
             r.points_kept,
@@ -187,6 +198,7 @@ fn markdown(rows: &[Row]) -> String {
             t.visibility_targets,
             r.median_total_seconds,
             t.write,
+            r.median_process_seconds,
             r.median_peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}")),
         );
     }

@@ -1,0 +1,154 @@
+"""The Python package on the built wheel: the same results as the CLI on the same inputs, NumPy
+in and out, and bad input refused with the CLI's messages."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from safetensors_reader import tensors_and_metadata
+
+import geoid
+from conftest import run_geoid
+
+
+def test_consensus_file_equals_the_clis(scene, tmp_path):
+    geo = geoid.Geometry.read(scene / "geometry.safetensors")
+    preds = geoid.Predictions.read(scene / "predictions.safetensors")
+    c = geoid.consensus(geo, preds)
+    c.save(tmp_path / "py.safetensors")
+    run_geoid(
+        "-q", "consensus", "--geometry", str(scene / "geometry.safetensors"),
+        "--predictions", str(scene / "predictions.safetensors"), "--out", str(tmp_path / "cli.safetensors"),
+    )
+    a, ma = tensors_and_metadata(tmp_path / "py.safetensors")
+    b, mb = tensors_and_metadata(tmp_path / "cli.safetensors")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert a[k] == b[k], k
+    # Identical metadata but the seconds of each stage (and the peak memory, which is the
+    # process's: the CLI's summary has it, the library's does not measure it).
+    for m in (ma, mb):
+        s = json.loads(m.pop("summary"))
+        s.pop("seconds"), s.pop("peak_rss_bytes", None)
+        m["summary"] = s
+    assert ma == mb
+    assert len(c) == json.loads((tmp_path / "cli.json").read_text())["voxels"]
+
+
+def test_arrays_in_equal_the_file(scene):
+    geo = geoid.Geometry.read(scene / "geometry.safetensors")
+    preds = geoid.Predictions.read(scene / "predictions.safetensors")
+    s = geo.num_views
+    assert geo.world_points.shape == (s, *geo.shape, 3) and geo.world_points.dtype == np.float32
+    again = geoid.Geometry(geo.world_points, geo.conf, geo.depth, geo.extrinsic, geo.intrinsic, names=geo.names)
+    maps = {m: preds[m] for m in preds.modalities}
+    assert maps["albedo"].shape[-1] == 3 and maps["roughness"].shape[-1] == 1
+    p2 = geoid.Predictions(maps, names=preds.names)
+    a = geoid.consensus(geo, preds, seed=3)
+    b = geoid.consensus(again, p2, seed=3)
+    assert len(a) == len(b) > 100
+    va, vb = a.voxels(), b.voxels()
+    for k in va:
+        np.testing.assert_array_equal(va[k], vb[k], err_msg=k)
+    ta, tb = a.targets("albedo"), b.targets("albedo")
+    assert len(ta) == s
+    for x, y in zip(ta, tb):
+        np.testing.assert_array_equal(x.pixel, y.pixel)
+        np.testing.assert_array_equal(x.value, y.value)
+        assert x.pixel.shape == (len(x.weight), 2) and x.value.shape == (len(x.weight), 3)
+        assert np.all(x.weight > 0)
+
+
+def test_non_contiguous_arrays_are_read_in_c_order(scene):
+    geo = geoid.Geometry.read(scene / "geometry.safetensors")
+    wp = np.asfortranarray(geo.world_points)
+    assert not wp.flags.c_contiguous
+    g2 = geoid.Geometry(wp, geo.conf, geo.depth, geo.extrinsic, geo.intrinsic)
+    np.testing.assert_array_equal(g2.world_points, geo.world_points)
+
+
+def test_settings_are_the_clis_and_change_the_result(scene):
+    geo = geoid.Geometry.read(scene / "geometry.safetensors")
+    preds = geoid.Predictions.read(scene / "predictions.safetensors")
+    assert geoid.DEFAULTS["tau_c"] == 0.35 and geoid.DEFAULTS["alpha"] == 2.5
+    assert geoid.DEFAULTS["outlier_k"] == 3.0 and geoid.DEFAULTS["targets"] == "pixel"
+    base = geoid.consensus(geo, preds)
+    coarse = geoid.consensus(geo, preds, alpha=5.0)
+    assert coarse.voxel_size == pytest.approx(2 * base.voxel_size)
+    no_outliers = geoid.consensus(geo, preds, outlier_k=math.inf, estimator="mean")
+    assert no_outliers.settings["estimator"] == "mean"
+    assert no_outliers.summary["targets"]["albedo"]["outliers"] == 0
+    with pytest.raises(TypeError, match="unknown consensus setting `tau`"):
+        geoid.consensus(geo, preds, tau=0.3)
+    with pytest.raises(ValueError, match="consensus setting `targets`"):
+        geoid.consensus(geo, preds, targets="pixels")
+
+
+def test_evaluate_matches_geoid_eval(scene, tmp_path):
+    geo = geoid.Geometry.read(scene / "geometry.safetensors")
+    preds = geoid.Predictions.read(scene / "predictions.safetensors")
+    truth = geoid.Predictions.read(scene / "truth.safetensors")
+    c = geoid.consensus(geo, preds)
+    c.save(tmp_path / "c.safetensors")
+    c2 = geoid.Consensus.load(tmp_path / "c.safetensors")
+    assert len(c2) == len(c) and c2.names == c.names
+    r = geoid.evaluate(c2, preds, truth=truth)
+    run_geoid(
+        "-q", "eval", "--consensus", str(tmp_path / "c.safetensors"),
+        "--predictions", str(scene / "predictions.safetensors"),
+        "--gt", str(scene / "truth.safetensors"), "--json", str(tmp_path / "e.json"),
+    )
+    cli = json.loads((tmp_path / "e.json").read_text())
+    assert r == cli
+    assert r["albedo"]["voxels_scored"] > 10 and "albedo_psnr" in r["quality"]
+    # The truth is consistent: far lower MAD than the perturbed predictions.
+    t = geoid.evaluate(c2, truth)
+    assert "quality" not in t
+    assert t["albedo"]["mad"] < 0.5 * r["albedo"]["mad"]
+    with pytest.raises(ValueError, match="unknown voxel set"):
+        geoid.evaluate(c2, preds, voxels="some")
+
+
+def test_bad_input_raises_clear_exceptions(scene, tmp_path):
+    geo = geoid.Geometry.read(scene / "geometry.safetensors")
+    wp, conf, d, e, k = geo.world_points, geo.conf, geo.depth, geo.extrinsic, geo.intrinsic
+    with pytest.raises(TypeError, match="`world_points` has dtype float64"):
+        geoid.Geometry(wp.astype(np.float64), conf, d, e, k)
+    with pytest.raises(ValueError, match=r"`conf` has shape \[4, 48, 63\]"):
+        geoid.Geometry(wp, conf[:, :, :-1].copy(), d, e, k)
+    with pytest.raises(ValueError, match="3 view names for 4 views"):
+        geoid.Geometry(wp, conf, d, e, k, names=["a", "b", "c"])
+    bad = e.copy()
+    bad[1, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="camera of view `view_001` has non-finite entries"):
+        geoid.Geometry(wp, conf, d, bad, k)
+    with pytest.raises(FileNotFoundError, match="nope.safetensors"):
+        geoid.Geometry.read(tmp_path / "nope.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{not json}      ")
+    with pytest.raises(ValueError, match="junk.safetensors"):
+        geoid.Geometry.read(junk)
+    preds = geoid.Predictions.read(scene / "predictions.safetensors")
+    albedo = preds["albedo"]
+    with pytest.raises(ValueError, match="has 1 channels, albedo has 3"):
+        geoid.Predictions({"albedo": albedo[..., :1].copy()})
+    with pytest.raises(ValueError, match="unknown modality `normal`"):
+        geoid.Predictions({"normal": albedo})
+    with pytest.raises(ValueError, match="holds 3 views, another modality 4"):
+        geoid.Predictions({"albedo": albedo, "roughness": preds["roughness"][:3].copy()})
+    # Predictions of fewer views than the geometry's: refused, naming the views they lack.
+    other = geoid.Predictions({"albedo": albedo[:3].copy()}, names=["a", "b", "c"])
+    with pytest.raises(ValueError, match=r"has no predictions for view\(s\) \["):
+        geoid.consensus(geo, other)
+    with pytest.raises(ValueError, match="summary goes next to the file"):
+        geoid.consensus(geo, preds).save(tmp_path / "c.json")
+
+
+def test_the_wheel_installs_the_engine_free_command():
+    r = run_geoid("--help")
+    assert "consensus" in r.stdout and "eval" in r.stdout
+    r = run_geoid("consensus", "--geometry", "/nonexistent.safetensors", "--predictions", "x", check=False)
+    assert r.returncode == 1 and "/nonexistent.safetensors" in r.stderr
+    r = run_geoid("consensus", "--bogus", check=False)
+    assert r.returncode == 2
