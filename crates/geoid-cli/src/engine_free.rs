@@ -5,7 +5,7 @@
 use clap::{Parser, Subcommand};
 use std::ffi::OsString;
 
-use crate::cli::{init_logging, status, CoreCommand};
+use crate::cli::{status, CoreCommand, Verbosity};
 use crate::commands::bench::{self, CoreBench};
 use crate::commands::bench_consistency;
 use crate::forward::{exec_torch, torch_exe, Forwarded};
@@ -15,12 +15,8 @@ use crate::forward::{exec_torch, torch_exe, Forwarded};
 #[derive(Parser)]
 #[command(name = "geoid", version, about, long_about = None, propagate_version = true)]
 struct Cli {
-    /// More log output (-v debug, -vv trace). RUST_LOG overrides.
-    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
-    verbose: u8,
-    /// Only warnings and errors.
-    #[arg(short, long, global = true)]
-    quiet: bool,
+    #[command(flatten)]
+    log: Verbosity,
     #[command(subcommand)]
     command: Command,
 }
@@ -92,15 +88,15 @@ pub fn main(args: Vec<OsString>) -> u8 {
     let command = match cli.command {
         Command::Core(c) => c,
         Command::Bench(Bench::Core(CoreBench::Consensus(a))) => {
-            init_logging(cli.quiet, cli.verbose);
+            cli.log.init();
             return status(bench::consensus(a));
         }
         Command::Bench(Bench::Core(CoreBench::Consistency(a))) if a.model.is_none() => {
-            init_logging(cli.quiet, cli.verbose);
+            cli.log.init();
             return status(bench_consistency::run(*a, None));
         }
         _ => return status(exec_torch(rest).map(|_| ())),
     };
-    init_logging(cli.quiet, cli.verbose);
+    cli.log.init();
     status(command.run())
 }

@@ -89,6 +89,39 @@ fn view_names(names: Option<Vec<String>>, s: usize) -> PyResult<Vec<String>> {
     }
 }
 
+/// The views' grids: the given maps from each grid to its image (JSON list of
+/// `{name, image_width, image_height, scale_x, scale_y, offset_x, offset_y}`), or grids that
+/// cover whole images of the grid's own size.
+fn grids(
+    names: Vec<String>,
+    grids_json: Option<&str>,
+    w: usize,
+    h: usize,
+) -> PyResult<Vec<ViewGrid>> {
+    let Some(text) = grids_json else {
+        return Ok(names
+            .into_iter()
+            .map(|n| ViewGrid::whole_image(n, w as u32, h as u32, w, h))
+            .collect());
+    };
+    let given: Vec<ViewGrid> =
+        serde_json::from_str(text).map_err(|e| PyValueError::new_err(format!("grids: {e}")))?;
+    if given.len() != names.len() {
+        return Err(PyValueError::new_err(format!(
+            "{} grids for {} views",
+            given.len(),
+            names.len()
+        )));
+    }
+    if let Some(g) = given.iter().find(|g| !g.is_valid()) {
+        return Err(PyValueError::new_err(format!(
+            "grid of view `{}`: scales must be positive and finite, offsets finite, image sizes positive",
+            g.name
+        )));
+    }
+    Ok(given)
+}
+
 /// Scene geometry: per-view world points, confidences, depth and cameras on one grid.
 #[pyclass(module = "geoid._native", frozen)]
 pub struct Geometry {
@@ -99,7 +132,7 @@ pub struct Geometry {
 impl Geometry {
     /// Geometry from arrays (see the Python docstring).
     #[new]
-    #[pyo3(signature = (world_points, conf, depth, extrinsic, intrinsic, names=None, depth_conf=None))]
+    #[pyo3(signature = (world_points, conf, depth, extrinsic, intrinsic, names=None, depth_conf=None, grids_json=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -110,6 +143,7 @@ impl Geometry {
         intrinsic: PyReadonlyArrayDyn<'_, f32>,
         names: Option<Vec<String>>,
         depth_conf: Option<PyReadonlyArrayDyn<'_, f32>>,
+        grids_json: Option<&str>,
     ) -> PyResult<Self> {
         let (ps, points) = values("world_points", &world_points, 4)?;
         let (s, h, w) = (ps[0], ps[1], ps[2]);
@@ -133,13 +167,10 @@ impl Geometry {
         if s == 0 {
             return Err(PyValueError::new_err("geometry of zero views"));
         }
-        let names = view_names(names, s)?;
+        let views = grids(view_names(names, s)?, grids_json, w, h)?;
         py.detach(|| {
             let inner = CoreGeometry {
-                views: names
-                    .into_iter()
-                    .map(|n| ViewGrid::whole_image(n, w as u32, h as u32, w, h))
-                    .collect(),
+                views,
                 width: w,
                 height: h,
                 world_points: points,
@@ -189,6 +220,12 @@ impl Geometry {
     #[getter]
     fn names(&self) -> Vec<String> {
         self.inner.views.iter().map(|v| v.name.clone()).collect()
+    }
+
+    /// The views' grids (name, image size, scale and offset) as JSON text.
+    #[getter]
+    fn grids_json(&self) -> String {
+        serde_json::to_string(&self.inner.views).unwrap_or_default()
     }
 
     /// `[S, H, W, 3]` world points (a copy).
@@ -279,8 +316,12 @@ pub struct Predictions {
 impl Predictions {
     /// Predictions from `{modality: [S, h, w, C] float32}` (C = 3 for albedo, 1 otherwise).
     #[new]
-    #[pyo3(signature = (maps, names=None))]
-    fn new(maps: &Bound<'_, PyDict>, names: Option<Vec<String>>) -> PyResult<Self> {
+    #[pyo3(signature = (maps, names=None, grids_json=None))]
+    fn new(
+        maps: &Bound<'_, PyDict>,
+        names: Option<Vec<String>>,
+        grids_json: Option<&str>,
+    ) -> PyResult<Self> {
         let mut out: [Option<Vec<Map>>; 3] = [None, None, None];
         let mut views: Option<usize> = None;
         let mut size = (0, 0);
@@ -325,13 +366,9 @@ impl Predictions {
                 "no maps: give at least one of albedo, roughness, metallic",
             ));
         };
-        let names = view_names(names, s)?;
         let inner = CorePredictions {
-            views: names
-                .into_iter()
-                .map(|n| ViewGrid::whole_image(n, size.0 as u32, size.1 as u32, size.0, size.1))
-                .collect(),
-            grids_assumed: true,
+            views: grids(view_names(names, s)?, grids_json, size.0, size.1)?,
+            grids_assumed: grids_json.is_none(),
             maps: out,
         };
         inner.validate(Path::new("predictions")).map_err(py_err)?;
@@ -351,6 +388,12 @@ impl Predictions {
     #[getter]
     fn names(&self) -> Vec<String> {
         self.inner.views.iter().map(|v| v.name.clone()).collect()
+    }
+
+    /// The views' grids (name, image size, scale and offset) as JSON text.
+    #[getter]
+    fn grids_json(&self) -> String {
+        serde_json::to_string(&self.inner.views).unwrap_or_default()
     }
 
     /// The modalities present.

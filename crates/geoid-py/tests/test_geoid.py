@@ -60,6 +60,37 @@ def test_arrays_in_equal_the_file(scene):
         assert np.all(x.weight > 0)
 
 
+def test_grids_map_predictions_of_another_size(scene):
+    geo = geoid.Geometry.read(scene / "geometry.safetensors")
+    preds = geoid.Predictions.read(scene / "predictions.safetensors")
+    base = geoid.consensus(geo, preds)
+    # The same maps at twice the size (each pixel repeated 2 x 2), declared as such: with pixel
+    # centres at integers, big = 2 * small + 0.5, so twice the scale and 2 x offset + 0.5.
+    big = {m: np.ascontiguousarray(preds[m].repeat(2, axis=1).repeat(2, axis=2)) for m in preds.modalities}
+    g = preds.grids[0]
+    assert g["name"] == geo.grids[0]["name"] and g["image_width"] == geo.grids[0]["image_width"]
+    w, h = g["image_width"], g["image_height"]
+    grids = [
+        geoid.grid(w, h, 2 * p["scale_x"], 2 * p["scale_y"], 2 * p["offset_x"] + 0.5, 2 * p["offset_y"] + 0.5)
+        for p in preds.grids
+    ]
+    up = geoid.consensus(geo, geoid.Predictions(big, names=preds.names, grids=grids))
+    assert len(up) == len(base)
+    # The targets live on the larger grid: up to twice the coordinates (+0.5) of the base's.
+    tb, tu = base.targets("albedo")[0], up.targets("albedo")[0]
+    assert tu.pixel[:, 0].max() > 1.5 * tb.pixel[:, 0].max()
+    assert tu.pixel[:, 0].max() <= big["albedo"].shape[2] and tu.pixel[:, 1].max() <= big["albedo"].shape[1]
+    # The consensus values: bilinear reads of repeated pixels, close to the original's.
+    va, vu = base.voxels()["albedo"], up.voxels()["albedo"]
+    assert np.abs(va - vu).mean() < 0.02
+    with pytest.raises(ValueError, match="3 grids for 4 views"):
+        geoid.Predictions(big, grids=grids[:3])
+    with pytest.raises(ValueError, match="4 view names for 3 grids"):
+        geoid.Predictions(big, names=preds.names, grids=grids[:3])
+    with pytest.raises(ValueError, match="grid of view `img_000`: scales must be positive"):
+        geoid.Predictions(big, names=preds.names, grids=[geoid.grid(w, h, 0.0, 2.0)] * 4)
+
+
 def test_non_contiguous_arrays_are_read_in_c_order(scene):
     geo = geoid.Geometry.read(scene / "geometry.safetensors")
     wp = np.asfortranarray(geo.world_points)

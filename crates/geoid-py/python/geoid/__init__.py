@@ -35,6 +35,7 @@ __all__ = [
     "ViewTargets",
     "consensus",
     "evaluate",
+    "grid",
     "DEFAULTS",
 ]
 
@@ -55,6 +56,41 @@ def _f32(name: str, a: object) -> np.ndarray:
     return a
 
 
+def grid(
+    image_width: int,
+    image_height: int,
+    scale_x: float,
+    scale_y: float,
+    offset_x: float = 0.0,
+    offset_y: float = 0.0,
+) -> Dict[str, float]:
+    """How a view's grid relates to its original image: grid = scale * image + offset per axis
+    (pixel centres at integers; a positive offset is padding on the left / top, a negative one
+    a crop). VGGT's pad mode on a 1036 x 784 photo: ``grid(1036, 784, 0.5, 0.5, 0, 63)``."""
+    return {
+        "image_width": int(image_width),
+        "image_height": int(image_height),
+        "scale_x": float(scale_x),
+        "scale_y": float(scale_y),
+        "offset_x": float(offset_x),
+        "offset_y": float(offset_y),
+    }
+
+
+def _grids_json(grids: Optional[Sequence[Mapping[str, float]]], names: Optional[Sequence[str]]) -> Optional[str]:
+    if grids is None:
+        return None
+    grids = list(grids)
+    if names is not None and len(names) != len(grids):
+        raise ValueError(f"{len(names)} view names for {len(grids)} grids")
+    out = []
+    for i, g in enumerate(grids):
+        d = dict(g)
+        d["name"] = names[i] if names is not None else d.get("name", f"view_{i:03d}")
+        out.append(d)
+    return json.dumps(out)
+
+
 class Geometry:
     """Scene geometry on one grid of ``H x W`` pixels per view.
 
@@ -66,6 +102,9 @@ class Geometry:
         intrinsic: ``[S, 3, 3]`` intrinsics in pixels of this grid.
         names: view names (default ``view_000``, ...); predictions are matched by name.
         depth_conf: ``[S, H, W]`` depth confidence (default 1).
+        grids: per view, how the grid relates to the original image (:func:`grid`); default:
+            the grid is the whole image at its own size. Needed whenever the geometry and the
+            predictions were made at different sizes, crops or paddings of the same photos.
     """
 
     def __init__(
@@ -77,6 +116,7 @@ class Geometry:
         intrinsic: np.ndarray,
         names: Optional[Sequence[str]] = None,
         depth_conf: Optional[np.ndarray] = None,
+        grids: Optional[Sequence[Mapping[str, float]]] = None,
     ) -> None:
         self._g = _native.Geometry(
             _f32("world_points", world_points),
@@ -86,6 +126,7 @@ class Geometry:
             _f32("intrinsic", intrinsic),
             None if names is None else list(names),
             None if depth_conf is None else _f32("depth_conf", depth_conf),
+            _grids_json(grids, names),
         )
 
     @classmethod
@@ -109,6 +150,12 @@ class Geometry:
     @property
     def names(self) -> List[str]:
         return self._g.names
+
+    @property
+    def grids(self) -> List[Dict[str, object]]:
+        """Per view, how the grid relates to its original image (the keys of :func:`grid`
+        and the view's ``name``)."""
+        return json.loads(self._g.grids_json)
 
     @property
     def world_points(self) -> np.ndarray:
@@ -141,11 +188,18 @@ class Predictions:
         maps: ``{"albedo": [S, h, w, 3], "roughness": [S, h, w, 1], "metallic": [S, h, w, 1]}``
             (any subset), float32; each map covers its whole image.
         names: view names (default ``view_000``, ...), matched to the geometry's.
+        grids: per view, how the maps' grid relates to the original image (:func:`grid`);
+            default: each map covers its whole image.
     """
 
-    def __init__(self, maps: Mapping[str, np.ndarray], names: Optional[Sequence[str]] = None) -> None:
+    def __init__(
+        self,
+        maps: Mapping[str, np.ndarray],
+        names: Optional[Sequence[str]] = None,
+        grids: Optional[Sequence[Mapping[str, float]]] = None,
+    ) -> None:
         checked = {k: _f32(f"maps[{k!r}]", v) for k, v in maps.items()}
-        self._p = _native.Predictions(checked, None if names is None else list(names))
+        self._p = _native.Predictions(checked, None if names is None else list(names), _grids_json(grids, names))
 
     @classmethod
     def read(cls, path: PathLike) -> "Predictions":
@@ -157,6 +211,11 @@ class Predictions:
     @property
     def names(self) -> List[str]:
         return self._p.names
+
+    @property
+    def grids(self) -> List[Dict[str, object]]:
+        """Per view, how the maps' grid relates to its original image (see :func:`grid`)."""
+        return json.loads(self._p.grids_json)
 
     @property
     def modalities(self) -> List[str]:

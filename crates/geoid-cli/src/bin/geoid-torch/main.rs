@@ -16,7 +16,7 @@ mod train;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use geoid_cli::cli::{finish, init_logging, torch_error_message, CoreCommand};
+use geoid_cli::cli::{finish, torch_error_message, CoreCommand, Verbosity};
 use geoid_cli::commands::bench::{self, CoreBench};
 use geoid_cli::commands::bench_consistency;
 
@@ -33,12 +33,8 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 #[derive(Parser)]
 #[command(name = "geoid", version, about, long_about = None, propagate_version = true)]
 struct Cli {
-    /// More log output (-v debug, -vv trace). RUST_LOG overrides.
-    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
-    verbose: u8,
-    /// Only warnings and errors.
-    #[arg(short, long, global = true)]
-    quiet: bool,
+    #[command(flatten)]
+    log: Verbosity,
     #[command(subcommand)]
     command: Command,
 }
@@ -154,7 +150,7 @@ fn main() -> ExitCode {
         return ExitCode::SUCCESS;
     }
     let cli = Cli::parse();
-    init_logging(cli.quiet, cli.verbose);
+    cli.log.init();
     finish(match cli.command {
         Command::Core(c) => c.run(),
         Command::Demo(a) => demo::run(a),
