@@ -29,6 +29,12 @@ pub fn read_geometry(path: &Path, depth_maps: Option<&Path>) -> Result<Geometry>
             path.display()
         );
     }
+    if !path.is_file() {
+        bail!(
+            "{}: not a regular file or folder (a pipe, device or socket); pass a geometry file",
+            path.display()
+        );
+    }
     match extension(path).as_str() {
         "safetensors" => Ok(geometry::file::read(path)?),
         "npz" => Ok(geometry::npz::read(path)?),
@@ -50,23 +56,50 @@ fn extension(path: &Path) -> String {
         .unwrap_or_default()
 }
 
-/// Refuses an output path that is one of the inputs: outputs never overwrite inputs.
+/// Refuses an output that would write over an input: the output path is an input, lies
+/// inside an input folder, or is a folder that holds an input (a command writes its side files,
+/// summaries and per-view folders inside or beside its output). Paths are compared after
+/// resolving symlinks and `..`, so another spelling of the same file is caught too.
 pub fn check_output(out: &Path, inputs: &[&Path]) -> Result<()> {
-    let out_abs = absolute(out);
+    let o = resolve(out);
     for input in inputs {
-        if absolute(input) == out_abs {
-            bail!(
-                "{}: the output would overwrite an input; choose another --out",
-                out.display()
-            );
-        }
+        let i = resolve(input);
+        let why = if o == i {
+            "it is an input".to_string()
+        } else if o.starts_with(&i) {
+            format!("it lies inside the input folder {}", input.display())
+        } else if i.starts_with(&o) {
+            format!("the input {} lies inside it", input.display())
+        } else {
+            continue;
+        };
+        bail!(
+            "{}: the output would overwrite an input ({why}); choose another --out",
+            out.display()
+        );
     }
     Ok(())
 }
 
-fn absolute(p: &Path) -> PathBuf {
-    std::fs::canonicalize(p)
-        .unwrap_or_else(|_| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()))
+/// `p` made absolute with its deepest existing ancestor canonicalised (symlinks and `..`
+/// resolved); the components that do not exist yet are kept as written.
+fn resolve(p: &Path) -> PathBuf {
+    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let mut existing = abs.as_path();
+    let mut rest = Vec::new();
+    loop {
+        if let Ok(mut c) = std::fs::canonicalize(existing) {
+            c.extend(rest.iter().rev());
+            return c;
+        }
+        match (existing.parent(), existing.file_name()) {
+            (Some(parent), Some(name)) => {
+                rest.push(name.to_os_string());
+                existing = parent;
+            }
+            _ => return abs,
+        }
+    }
 }
 
 /// Peak resident memory of this process in bytes (Linux), for benchmarks.

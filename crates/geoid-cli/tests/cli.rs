@@ -265,3 +265,116 @@ fn help_explains_the_options() {
         assert!(h.contains(needle), "help lacks {needle}");
     }
 }
+
+#[test]
+fn outputs_inside_or_around_an_input_are_refused_and_the_input_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("f");
+    synth(&f, 3, &["--folders"]);
+    let views_json = f.join("predictions/views.json");
+    let albedo = f.join("predictions/img_000/albedo.exr");
+    let before = (
+        std::fs::read(&views_json).unwrap(),
+        std::fs::read(&albedo).unwrap(),
+    );
+    let g = f.join("geometry.safetensors");
+    let p = f.join("predictions");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    // An output inside the predictions folder (its summary would replace views.json), one over
+    // a map inside it, and a folder output that holds an input.
+    for (out, why) in [
+        (p.join("views.safetensors"), "lies inside the input folder"),
+        (albedo.clone(), "lies inside the input folder"),
+        (f.clone(), "lies inside it"),
+    ] {
+        let e = err(&strs(&[
+            "consensus".into(),
+            "--geometry".into(),
+            s(&g),
+            "--predictions".into(),
+            s(&p),
+            "--out".into(),
+            s(&out),
+        ]));
+        assert!(
+            e.contains("would overwrite an input") && e.contains(why),
+            "{e}"
+        );
+    }
+    ok(&strs(&consensus(
+        &f,
+        "geometry.safetensors",
+        "predictions",
+        "c.safetensors",
+    )));
+    let e = err(&strs(&[
+        "eval".into(),
+        "--consensus".into(),
+        s(&f.join("c.safetensors")),
+        "--predictions".into(),
+        s(&p),
+        "--json".into(),
+        s(&views_json),
+    ]));
+    assert!(e.contains("lies inside the input folder"), "{e}");
+    // Another spelling of the same folder: through `..` and through a symlink.
+    let odd = f.join("predictions/../predictions/x.safetensors");
+    let link = dir.path().join("link");
+    std::os::unix::fs::symlink(&p, &link).unwrap();
+    for out in [odd, link.join("x.safetensors")] {
+        let e = err(&strs(&[
+            "consensus".into(),
+            "--geometry".into(),
+            s(&g),
+            "--predictions".into(),
+            s(&p),
+            "--out".into(),
+            s(&out),
+        ]));
+        assert!(e.contains("lies inside the input folder"), "{e}");
+    }
+    let after = (
+        std::fs::read(&views_json).unwrap(),
+        std::fs::read(&albedo).unwrap(),
+    );
+    assert!(after == before, "an input was changed");
+}
+
+#[test]
+fn a_pipe_or_device_as_geometry_is_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    synth(d, 2, &[]);
+    let fifo = d.join("fifo.safetensors");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let p = d.join("predictions.safetensors");
+    for g in [fifo.as_path(), Path::new("/dev/zero")] {
+        let e = err(&[
+            "consensus",
+            "--geometry",
+            g.to_str().unwrap(),
+            "--predictions",
+            p.to_str().unwrap(),
+            "--out",
+            d.join("c.safetensors").to_str().unwrap(),
+        ]);
+        assert!(e.contains("not a regular file or folder"), "{e}");
+    }
+    let e = err(&[
+        "consensus",
+        "--geometry",
+        d.join("geometry.safetensors").to_str().unwrap(),
+        "--predictions",
+        "/dev/zero",
+        "--out",
+        d.join("c.safetensors").to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("/dev/zero") && e.contains("not a regular file or folder"),
+        "{e}"
+    );
+}

@@ -101,9 +101,9 @@ fn model_commands_reach_geoid_torch() {
         "--consensus",
         "/nonexistent.safetensors",
         "--images",
-        ".",
+        "/nonexistent-images",
         "--out",
-        "x",
+        "/nonexistent-out",
     ]);
     assert!(e.contains("/nonexistent.safetensors"), "{e}");
     // And its version, which names the libtorch.

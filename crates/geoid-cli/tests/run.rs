@@ -200,3 +200,43 @@ fn a_geometry_without_view_names_is_matched_to_the_photos_by_order() {
     );
     assert!(s["voxels_scored"].as_u64().unwrap() > 10, "{s}");
 }
+
+#[test]
+fn a_run_into_the_folder_of_its_geometry_is_refused_and_the_geometry_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let model = scene(d);
+    let geometry = d.join("geometry.safetensors");
+    let before = std::fs::read(&geometry).unwrap();
+    let args = run_args(d, d.to_str().unwrap(), model.to_str().unwrap(), "2");
+    let e = common::err(&strs(&args));
+    // (The photos' folder lies inside it too; the first input named is reported.)
+    assert!(
+        e.contains("would overwrite an input") && e.contains("lies inside it"),
+        "{e}"
+    );
+    assert!(std::fs::read(&geometry).unwrap() == before);
+}
+
+#[test]
+fn a_second_run_on_a_locked_folder_stops_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let model = scene(d);
+    let out = d.join("run");
+    std::fs::create_dir_all(&out).unwrap();
+    // This test holds the lock as a running `geoid run` would.
+    let held = std::fs::File::create(out.join(".geoid-run.lock")).unwrap();
+    held.try_lock().unwrap();
+    let args = run_args(d, out.to_str().unwrap(), model.to_str().unwrap(), "2");
+    let e = common::err(&strs(&args));
+    assert!(
+        e.contains("another `geoid run` is writing this folder"),
+        "{e}"
+    );
+    assert!(!out.join("manifest.json").exists());
+    // Released (as when that run ends or is killed): the run goes ahead.
+    drop(held);
+    ok(&strs(&args));
+    assert!(out.join("summary.json").is_file());
+}

@@ -119,6 +119,53 @@ fn consensus_file_round_trips_with_summary() {
 }
 
 #[test]
+fn consensus_files_with_targets_off_the_grid_or_not_numbers_are_refused() {
+    let scene = small(4);
+    let c = consensus::run(
+        scene.geometry.clone(),
+        &scene.predictions,
+        &ConsensusConfig::default(),
+    )
+    .unwrap();
+    assert!(!c.targets[0].views[1].pixel.is_empty());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("c.safetensors");
+    type Spoil = fn(&mut consensus::Consensus);
+    let cases: [(Spoil, &str); 5] = [
+        (
+            |c| c.targets[0].views[1].pixel[0] = [f32::NAN, 1.0],
+            "lies at pixel (NaN, 1), off its grid or not a number",
+        ),
+        (
+            |c| c.targets[0].views[1].pixel[0] = [1e9, 1.0],
+            "lies at pixel (1000000000, 1), off its grid",
+        ),
+        (
+            |c| c.targets[0].views[1].weight[0] = -1.0,
+            "weight that is negative or not a number",
+        ),
+        (
+            |c| c.targets[0].views[1].voxels[0] = u32::MAX,
+            "names a voxel beyond the",
+        ),
+        (
+            |c| {
+                c.visibility.cameras[2] =
+                    geoid_core::camera::Camera::from_f32(&[f32::NAN; 12], &[1.0; 9])
+            },
+            "the camera of view `img_002` has non-finite entries",
+        ),
+    ];
+    for (spoil, want) in cases {
+        let mut bad = c.clone();
+        spoil(&mut bad);
+        file::write(&path, &bad).unwrap();
+        let e = file::read(&path).unwrap_err().to_string();
+        assert!(e.contains("c.safetensors") && e.contains(want), "{e}");
+    }
+}
+
+#[test]
 fn one_view_is_a_clear_error() {
     let scene = small(2);
     let g = scene.geometry.select(&[0]);

@@ -310,5 +310,43 @@ fn check(path: &Path, c: &Consensus) -> Result<()> {
     if v.depth.len() != s * v.width * v.height || v.cameras.len() != s {
         return bad("depth maps or cameras do not match the views");
     }
+    if let Some(i) = v.cameras.iter().position(|k| !k.is_valid()) {
+        return bad(&format!(
+            "the camera of view `{}` has non-finite entries or a focal length <= 0",
+            c.views[i].name
+        ));
+    }
+    for t in &c.targets {
+        for (view, list) in c.views.iter().zip(&t.views) {
+            // On the view's image, with half a pixel to spare for the f32 rounding of
+            // sub-pixel (voxel-form) targets at its edge.
+            let ([lu, lv], [hu, hv]) = view.image_box();
+            let name = t.modality.name();
+            let on_grid = |p: &[f32; 2]| {
+                let (u, v) = (p[0] as f64, p[1] as f64);
+                u >= lu - 0.5 && v >= lv - 0.5 && u <= hu + 0.5 && v <= hv + 0.5
+            };
+            if let Some(p) = list.pixel.iter().find(|p| !on_grid(p)) {
+                return bad(&format!(
+                    "a {name} target of view `{}` lies at pixel ({}, {}), off its grid or not a number",
+                    view.name, p[0], p[1]
+                ));
+            }
+            if list.value.iter().any(|x| !x.is_finite())
+                || list.weight.iter().any(|w| !(w.is_finite() && *w >= 0.0))
+            {
+                return bad(&format!(
+                    "a {name} target of view `{}` has a value that is not a number or a weight that is negative or not a number",
+                    view.name
+                ));
+            }
+            if list.voxels.iter().any(|&x| x as usize >= n) {
+                return bad(&format!(
+                    "a {name} target of view `{}` names a voxel beyond the {n} in the file",
+                    view.name
+                ));
+            }
+        }
+    }
     Ok(())
 }

@@ -15,6 +15,7 @@ where
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
+    remove_stale_temps(path);
     let tmp = temp_path(path);
     let result = (|| {
         let file = File::create(&tmp)?;
@@ -39,17 +40,72 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, |w| w.write_all(bytes))
 }
 
-fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
+fn file_name(path: &Path) -> String {
+    path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
+        .unwrap_or_else(|| "out".into())
+}
+
+fn temp_path(path: &Path) -> PathBuf {
+    path.with_file_name(format!(".{}.{}.tmp", file_name(path), std::process::id()))
+}
+
+/// Removes the temporary files that earlier writes of `path` left when their process was
+/// killed (`.NAME.PID.tmp` of a PID that no longer runs). Only where /proc tells which
+/// processes run; a live process of that PID keeps its file.
+fn remove_stale_temps(path: &Path) {
+    let proc = Path::new("/proc/self");
+    let Some(dir) = path.parent().map(|d| {
+        if d.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            d
+        }
+    }) else {
+        return;
+    };
+    if !proc.exists() {
+        return;
+    }
+    let prefix = format!(".{}.", file_name(path));
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = name
+            .strip_prefix(&prefix)
+            .and_then(|r| r.strip_suffix(".tmp"))
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = fs::remove_file(e.path());
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn temps_of_dead_writers_are_removed_and_others_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.bin");
+        // PID 1 always runs; 4294967295 never does (above any pid_max).
+        let dead = dir.path().join(".a.bin.4294967295.tmp");
+        let live = dir.path().join(".a.bin.1.tmp");
+        let other = dir.path().join(".b.bin.4294967295.tmp");
+        for f in [&dead, &live, &other] {
+            fs::write(f, b"partial").unwrap();
+        }
+        write_bytes_atomic(&p, b"new").unwrap();
+        assert_eq!(fs::read(&p).unwrap(), b"new");
+        assert!(!dead.exists(), "a dead writer's temp file is left");
+        assert!(live.exists() && other.exists());
+    }
 
     #[test]
     fn failed_write_leaves_nothing_and_keeps_old_content() {

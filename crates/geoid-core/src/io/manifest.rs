@@ -66,6 +66,12 @@ impl Fingerprint {
                 self.str(&name);
                 self.path(&e)?;
             }
+        } else if !meta.is_file() {
+            // A FIFO, a device such as /dev/zero or a socket would block or never end.
+            return Err(Error::format(
+                path,
+                "is not a regular file or folder (a pipe, device or socket); pass a file",
+            ));
         } else if meta.len() > CONTENT_HASH_LIMIT {
             let mtime = meta
                 .modified()

@@ -499,6 +499,12 @@ pub fn read_any(path: &Path) -> Result<Predictions> {
     if meta.is_dir() {
         return read(path);
     }
+    if !meta.is_file() {
+        return Err(Error::format(
+            path,
+            "is not a regular file or folder (a pipe, device or socket); pass a predictions folder or a .safetensors file",
+        ));
+    }
     let is_safetensors = path
         .extension()
         .and_then(|e| e.to_str())

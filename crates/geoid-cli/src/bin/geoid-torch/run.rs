@@ -193,12 +193,36 @@ impl Stages {
     }
 }
 
+/// The lock file of an output folder.
+const LOCK_FILE: &str = ".geoid-run.lock";
+
+/// Takes the output folder for this run: an OS lock on OUT/.geoid-run.lock, held until the
+/// returned file is dropped or the process ends (a crash or kill releases it too), so a second
+/// `geoid run` on the same folder stops at once instead of mixing its stages and manifest with
+/// this one's.
+fn lock_output(out: &Path) -> Result<std::fs::File> {
+    let path = out.join(LOCK_FILE);
+    let file =
+        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "{}: another `geoid run` is writing this folder (it holds {LOCK_FILE}); wait for it to finish or choose another --out",
+            out.display()
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("locking {}", path.display()))
+        }
+    }
+}
+
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
     let mut inputs = vec![a.images.as_path()];
     inputs.extend(a.geometry.as_deref());
     check_output(&a.out, &inputs)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let _lock = lock_output(&a.out)?;
     let kind = a.model.kind();
     let cfg = a.guide.config(kind)?;
     let png = a.model.png()?;
