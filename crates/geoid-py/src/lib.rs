@@ -122,6 +122,16 @@ fn grids(
     Ok(given)
 }
 
+/// The names of `views`, in order (Geometry, Predictions and Consensus each list theirs).
+fn names_of(views: &[ViewGrid]) -> Vec<String> {
+    views.iter().map(|v| v.name.clone()).collect()
+}
+
+/// `views` as the JSON list of grids the Python side reads.
+fn grids_json_of(views: &[ViewGrid]) -> String {
+    serde_json::to_string(views).unwrap_or_default()
+}
+
 /// Scene geometry: per-view world points, confidences, depth and cameras on one grid.
 #[pyclass(module = "geoid._native", frozen)]
 pub struct Geometry {
@@ -219,13 +229,13 @@ impl Geometry {
     /// View names, in order.
     #[getter]
     fn names(&self) -> Vec<String> {
-        self.inner.views.iter().map(|v| v.name.clone()).collect()
+        names_of(&self.inner.views)
     }
 
     /// The views' grids (name, image size, scale and offset) as JSON text.
     #[getter]
     fn grids_json(&self) -> String {
-        serde_json::to_string(&self.inner.views).unwrap_or_default()
+        grids_json_of(&self.inner.views)
     }
 
     /// `[S, H, W, 3]` world points (a copy).
@@ -387,13 +397,13 @@ impl Predictions {
     /// View names, in order.
     #[getter]
     fn names(&self) -> Vec<String> {
-        self.inner.views.iter().map(|v| v.name.clone()).collect()
+        names_of(&self.inner.views)
     }
 
     /// The views' grids (name, image size, scale and offset) as JSON text.
     #[getter]
     fn grids_json(&self) -> String {
-        serde_json::to_string(&self.inner.views).unwrap_or_default()
+        grids_json_of(&self.inner.views)
     }
 
     /// The modalities present.
@@ -461,7 +471,7 @@ impl Consensus {
     /// View names, in order.
     #[getter]
     fn names(&self) -> Vec<String> {
-        self.inner.views.iter().map(|v| v.name.clone()).collect()
+        names_of(&self.inner.views)
     }
 
     /// The summary (counts, voxel size, seconds per stage) as JSON text.
