@@ -282,20 +282,24 @@ fn outputs_inside_or_around_an_input_are_refused_and_the_input_kept() {
     let s = |p: &Path| p.to_str().unwrap().to_string();
     // An output inside the predictions folder (its summary would replace views.json), one over
     // a map inside it, and a folder output that holds an input.
-    for (out, why) in [
-        (p.join("views.safetensors"), "lies inside the input folder"),
-        (albedo.clone(), "lies inside the input folder"),
-        (f.clone(), "lies inside it"),
-    ] {
-        let e = err(&strs(&[
+    // `geoid consensus` of the scene into `out`, refused: its message.
+    let refused = |out: &Path| {
+        err(&strs(&[
             "consensus".into(),
             "--geometry".into(),
             s(&g),
             "--predictions".into(),
             s(&p),
             "--out".into(),
-            s(&out),
-        ]));
+            s(out),
+        ]))
+    };
+    for (out, why) in [
+        (p.join("views.safetensors"), "lies inside the input folder"),
+        (albedo.clone(), "lies inside the input folder"),
+        (f.clone(), "lies inside it"),
+    ] {
+        let e = refused(&out);
         assert!(
             e.contains("would overwrite an input") && e.contains(why),
             "{e}"
@@ -322,15 +326,7 @@ fn outputs_inside_or_around_an_input_are_refused_and_the_input_kept() {
     let link = dir.path().join("link");
     std::os::unix::fs::symlink(&p, &link).unwrap();
     for out in [odd, link.join("x.safetensors")] {
-        let e = err(&strs(&[
-            "consensus".into(),
-            "--geometry".into(),
-            s(&g),
-            "--predictions".into(),
-            s(&p),
-            "--out".into(),
-            s(&out),
-        ]));
+        let e = refused(&out);
         assert!(e.contains("lies inside the input folder"), "{e}");
     }
     let after = (
