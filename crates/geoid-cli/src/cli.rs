@@ -63,6 +63,22 @@ pub struct Verbosity {
     quiet: bool,
 }
 
+/// Limits every command applies to its inputs.
+#[derive(clap::Args, Clone, Debug)]
+pub struct Limits {
+    /// Refuse images of more pixels than this (checked from the file's header, before decoding:
+    /// a small file can declare a huge image).
+    #[arg(long, global = true, value_name = "N", default_value_t = geoid_core::io::image::MAX_PIXELS_DEFAULT)]
+    max_pixels: u64,
+}
+
+impl Limits {
+    /// Makes the limits this process's.
+    pub fn apply(&self) {
+        geoid_core::io::image::set_max_pixels(self.max_pixels);
+    }
+}
+
 impl Verbosity {
     /// Starts logging at the chosen level.
     pub fn init(&self) {

@@ -5,7 +5,7 @@
 use clap::{Parser, Subcommand};
 use std::ffi::OsString;
 
-use crate::cli::{status, CoreCommand, Verbosity};
+use crate::cli::{status, CoreCommand, Limits, Verbosity};
 use crate::commands::bench::{self, CoreBench};
 use crate::commands::bench_consistency;
 use crate::forward::{exec_torch, torch_exe, Forwarded};
@@ -17,6 +17,8 @@ use crate::forward::{exec_torch, torch_exe, Forwarded};
 struct Cli {
     #[command(flatten)]
     log: Verbosity,
+    #[command(flatten)]
+    limits: Limits,
     #[command(subcommand)]
     command: Command,
 }
@@ -85,6 +87,7 @@ pub fn main(args: Vec<OsString>) -> u8 {
             return e.exit_code().clamp(0, 255) as u8;
         }
     };
+    cli.limits.apply();
     let command = match cli.command {
         Command::Core(c) => c,
         Command::Bench(Bench::Core(CoreBench::Consensus(a))) => {

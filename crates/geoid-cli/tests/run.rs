@@ -112,6 +112,21 @@ fn run_writes_everything_and_a_rerun_skips_every_stage() {
     );
     assert_eq!(mtime(&out.join("guided/predictions.safetensors")), before);
 
+    // A guided map deleted, or an unguided one changed, redoes that stage (and no other: the
+    // redone outputs are the same, so the later stages' inputs are unchanged).
+    let lost = out.join("guided/img_001/albedo.exr");
+    let bytes = std::fs::read(&lost).unwrap();
+    std::fs::remove_file(&lost).unwrap();
+    ok(&strs(&args));
+    assert_eq!(skipped(&out), ["geometry", "unguided", "consensus"]);
+    assert_eq!(std::fs::read(&lost).unwrap(), bytes);
+    let changed_map = out.join("unguided/img_002/roughness.png");
+    let bytes = std::fs::read(&changed_map).unwrap();
+    std::fs::write(&changed_map, b"not a png").unwrap();
+    ok(&strs(&args));
+    assert_eq!(skipped(&out), ["geometry", "consensus", "guided"]);
+    assert_eq!(std::fs::read(&changed_map).unwrap(), bytes);
+
     // A changed guidance setting reruns the guided stage only.
     let mut changed = args.clone();
     changed.extend(["--optimizer".to_string(), "sgd".to_string()]);

@@ -4,12 +4,13 @@
 use std::path::Path;
 
 use serde::de::DeserializeOwned;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
 use crate::error::{Error, Result};
 
 /// A config value diffusers accepts either once for all blocks or once per block.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
 #[serde(untagged)]
 pub enum PerBlock<T> {
     /// The same value for every block.
@@ -37,10 +38,54 @@ impl<T: Clone> PerBlock<T> {
     }
 }
 
-/// Reads and parses `path` as the config struct `T`.
+/// Reads and parses `path` as JSON of type `T`, as it stands (for raw `serde_json::Value`s and
+/// files that are not model configs; model configs go through [`read_config`]).
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     serde_json::from_str(&text).map_err(|e| Error::format(path, format!("not a valid config: {e}")))
+}
+
+/// Reads the model config `path` as the struct `T`, a `null` field read as the reference runs it
+/// (see [`parse_config`]).
+pub fn read_config<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    parse_config(path, read_json(path)?)
+}
+
+/// `value` (the config read from `path`) as the struct `T`. diffusers and transformers pass a
+/// `null` field to the model's `__init__` as `None`, and what that does follows Python: an
+/// optional field is unset, and a flag is false - even where the flag's default is true
+/// (`"flip_sin_to_cos": null` runs without the flip; measured on diffusers 0.43, the UNet output
+/// then moves by 0.11). So a top-level `null` is read as `false` wherever the field takes a
+/// flag (takes `false` but not a string), and as absent (the field's default) everywhere else; diffusers itself fails on `None`
+/// for most numeric fields, so the default there is the lenient reading, not a different answer.
+pub fn parse_config<T: DeserializeOwned>(path: &Path, mut value: Value) -> Result<T> {
+    let bad = |e: serde_json::Error| Error::format(path, format!("not a valid config: {e}"));
+    let nulls: Vec<String> = match value.as_object_mut() {
+        Some(map) => {
+            let keys: Vec<String> = map
+                .iter()
+                .filter(|(_, v)| v.is_null())
+                .map(|(k, _)| k.clone())
+                .collect();
+            keys.iter().for_each(|k| {
+                map.remove(k);
+            });
+            keys
+        }
+        None => Vec::new(),
+    };
+    T::deserialize(&value).map_err(bad)?;
+    for key in nulls {
+        let mut with_false = value.clone();
+        with_false[key.as_str()] = Value::Bool(false);
+        let mut with_text = value.clone();
+        with_text[key.as_str()] = Value::String(String::new());
+        if T::deserialize(&with_false).is_ok() && T::deserialize(&with_text).is_err() {
+            value = with_false;
+        }
+        tracing::debug!("{}: {key} is null", path.display());
+    }
+    T::deserialize(value).map_err(bad)
 }
 
 /// Refuses a config whose `field` asks for something this port does not implement.

@@ -7,12 +7,14 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// The operating system refused to read or write a file.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {cause}", path.display())]
     Io {
         /// The file concerned.
         path: PathBuf,
         /// What the operating system said.
-        source: std::io::Error,
+        // Not named `source`: the message above already says it, and as the error's source
+        // it would be printed a second time in every chain (`error: FILE: X: X`).
+        cause: std::io::Error,
     },
     /// A file (config, weights, noise) was read but its content is not what is needed.
     #[error("{}: {message}", path.display())]
@@ -44,7 +46,7 @@ impl Error {
     pub fn io(path: &Path, source: std::io::Error) -> Self {
         Error::Io {
             path: path.to_path_buf(),
-            source,
+            cause: source,
         }
     }
 

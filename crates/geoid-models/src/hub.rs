@@ -70,10 +70,57 @@ pub fn cached_snapshot(cache: &Path, id: &str) -> Option<PathBuf> {
         .map(|e| e.path())
 }
 
-/// Resolves `spec` (a folder, or a Hub id) to a local folder that holds every file in `files`
-/// (paths relative to the model root, each a list of alternatives of which one must exist).
-/// A Hub id missing from the cache is downloaded unless HF_HUB_OFFLINE is set.
-pub fn resolve(spec: &str, files: &[Vec<String>]) -> Result<PathBuf> {
+/// One file a model needs, as alternatives of which one must exist, in order of preference.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Need {
+    /// Paths relative to the model root.
+    pub alternatives: Vec<String>,
+    /// Whether the first alternative is what the user asked for (a weights variant), so that a
+    /// download takes it and a cached copy of another alternative is not enough when the
+    /// network is there; otherwise any alternative will do.
+    pub prefer_first: bool,
+}
+
+impl Need {
+    /// A file with no alternative.
+    pub fn one(path: impl Into<String>) -> Self {
+        Self::any([path.into()])
+    }
+
+    /// Any one of `alternatives`.
+    pub fn any(alternatives: impl IntoIterator<Item = String>) -> Self {
+        Self {
+            alternatives: alternatives.into_iter().collect(),
+            prefer_first: false,
+        }
+    }
+}
+
+/// The files of a model, for resolving a Hub id.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ModelFiles {
+    /// Files the model cannot load without.
+    pub required: Vec<Need>,
+    /// Files read when they are there (e.g. `tokenizer/special_tokens_map.json`, which sets
+    /// the padding token of the Stable Diffusion 2 tokenizers): downloaded when the repository
+    /// has them.
+    pub optional: Vec<String>,
+}
+
+impl ModelFiles {
+    /// Every file named, required alternatives and optional files alike.
+    pub fn names(&self) -> impl Iterator<Item = &String> {
+        self.required
+            .iter()
+            .flat_map(|n| n.alternatives.iter())
+            .chain(self.optional.iter())
+    }
+}
+
+/// Resolves `spec` (a folder, or a Hub id) to a local folder that holds the `files` a model
+/// needs. A Hub id missing from the cache (or cached without the weights variant asked for) is
+/// downloaded unless HF_HUB_OFFLINE is set.
+pub fn resolve(spec: &str, files: &ModelFiles) -> Result<PathBuf> {
     let path = Path::new(spec);
     if path.is_dir() {
         return Ok(path.to_path_buf());
@@ -84,12 +131,19 @@ pub fn resolve(spec: &str, files: &[Vec<String>]) -> Result<PathBuf> {
         )));
     }
     let cache = cache_dir();
+    let offline = offline();
     if let Some(dir) = cached_snapshot(&cache, spec) {
-        if missing(&dir, files).is_empty() {
+        let complete = missing(&dir, &files.required).is_empty();
+        let preferred = files
+            .required
+            .iter()
+            .filter(|n| n.prefer_first)
+            .all(|n| dir.join(&n.alternatives[0]).is_file());
+        if complete && (preferred || offline) {
             return Ok(dir);
         }
     }
-    if offline() {
+    if offline {
         return Err(Error::NotFound(format!(
             "{spec} is not (completely) in the Hugging Face cache at {} and HF_HUB_OFFLINE is set. \
              Download it where the network allows with `huggingface-cli download {spec}` (or run \
@@ -100,16 +154,45 @@ pub fn resolve(spec: &str, files: &[Vec<String>]) -> Result<PathBuf> {
     download(spec, &cache, files)
 }
 
-fn missing(dir: &Path, files: &[Vec<String>]) -> Vec<String> {
-    files
+fn missing(dir: &Path, needs: &[Need]) -> Vec<String> {
+    needs
         .iter()
-        .filter(|alts| !alts.iter().any(|f| dir.join(f).is_file()))
-        .map(|alts| alts.join(" | "))
+        .filter(|n| !n.alternatives.iter().any(|f| dir.join(f).is_file()))
+        .map(|n| n.alternatives.join(" | "))
         .collect()
 }
 
-/// Downloads the files of `id` into the cache and returns the snapshot folder.
-fn download(id: &str, cache: &Path, files: &[Vec<String>]) -> Result<PathBuf> {
+/// Which file of each need to fetch from a repository listing `listed`: the first alternative
+/// it has, with a warning where that is not the preferred one; an error names a need the
+/// repository cannot meet.
+pub fn choose<'a>(
+    needs: &'a [Need],
+    listed: &[String],
+) -> std::result::Result<Vec<&'a str>, String> {
+    needs
+        .iter()
+        .map(|n| {
+            let Some(name) = n.alternatives.iter().find(|f| listed.contains(f)) else {
+                return Err(format!(
+                    "the repository has none of {}",
+                    n.alternatives.join(", ")
+                ));
+            };
+            if n.prefer_first && *name != n.alternatives[0] {
+                tracing::warn!(
+                    "the repository has no {}; downloading {name} instead",
+                    n.alternatives[0]
+                );
+            }
+            Ok(name.as_str())
+        })
+        .collect()
+}
+
+/// Downloads the files of `id` into the cache and returns the snapshot folder: only the
+/// alternative chosen for each need (so `--variant fp16` fetches the fp16 weights alone), and
+/// the optional files the repository has.
+fn download(id: &str, cache: &Path, files: &ModelFiles) -> Result<PathBuf> {
     let fail = |what: String| {
         Error::NotFound(format!(
             "{id}: could not download from the Hugging Face Hub ({what}). Check the network and the id; \
@@ -132,14 +215,14 @@ fn download(id: &str, cache: &Path, files: &[Vec<String>]) -> Result<PathBuf> {
         .into_iter()
         .map(|s| s.rfilename)
         .collect();
+    let chosen = choose(&files.required, &listed).map_err(fail)?;
+    let optional = files
+        .optional
+        .iter()
+        .map(String::as_str)
+        .filter(|f| listed.iter().any(|l| l == f));
     let mut root = None;
-    for alts in files {
-        let Some(name) = alts.iter().find(|f| listed.contains(f)) else {
-            return Err(fail(format!(
-                "the repository has none of {}",
-                alts.join(", ")
-            )));
-        };
+    for name in chosen.into_iter().chain(optional) {
         let local = repo.get(name).map_err(|e| fail(format!("{name}: {e}")))?;
         if root.is_none() {
             let depth = Path::new(name).components().count();

@@ -10,6 +10,7 @@ use crate::device::Precision;
 use crate::error::{Error, Result};
 use crate::guidance::GuidanceConfig;
 use crate::guide::{guide_marigold, guide_pixel, guide_rgbx, GuidedView};
+use crate::hub::ModelFiles;
 use crate::pipelines::marigold::{self, Marigold, MarigoldOptions, MARIGOLD_IID_APPEARANCE};
 use crate::pipelines::pixel::{self, PixelIid};
 use crate::pipelines::rgbx::{self, Aov, RgbX, RgbXOptions, RGB_TO_X};
@@ -48,11 +49,11 @@ impl PredictorKind {
         }
     }
 
-    /// The files a model folder must have.
-    pub fn needed_files(self) -> Vec<Vec<String>> {
+    /// The files a model folder must have, with the weights `variant` asked for.
+    pub fn needed_files(self, variant: Option<&str>) -> ModelFiles {
         match self {
-            PredictorKind::Marigold => marigold::needed_files(),
-            PredictorKind::RgbX => rgbx::needed_files(),
+            PredictorKind::Marigold => marigold::needed_files(variant),
+            PredictorKind::RgbX => rgbx::needed_files(variant),
             PredictorKind::Pixel => pixel::needed_files(),
         }
     }
@@ -88,9 +89,13 @@ impl PredictorKind {
 
 /// The model folder of `kind`: `weights` (a folder or a Hub id through the Hugging Face
 /// cache), else the model's Hub id, else the embedded pixel model unpacked.
-pub fn model_root(kind: PredictorKind, weights: Option<&str>) -> Result<std::path::PathBuf> {
+pub fn model_root(
+    kind: PredictorKind,
+    weights: Option<&str>,
+    variant: Option<&str>,
+) -> Result<std::path::PathBuf> {
     match weights.or(kind.hub_id()) {
-        Some(spec) => crate::hub::resolve(spec, &kind.needed_files()),
+        Some(spec) => crate::hub::resolve(spec, &kind.needed_files(variant)),
         None => pixel::embedded_root(),
     }
 }

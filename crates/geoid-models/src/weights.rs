@@ -20,8 +20,19 @@ pub fn component_file(dir: &Path, stem: &str, variant: Option<&str>) -> Result<P
         Some(v) => vec![dir.join(format!("{stem}.{v}.safetensors")), plain],
         None => vec![plain, dir.join(format!("{stem}.fp16.safetensors"))],
     };
-    for c in &candidates {
+    for (i, c) in candidates.iter().enumerate() {
         if c.is_file() {
+            if i > 0 && variant.is_some() {
+                tracing::warn!(
+                    "{}: no {}; loading {} instead",
+                    dir.display(),
+                    candidates[0]
+                        .file_name()
+                        .unwrap_or_default()
+                        .to_string_lossy(),
+                    c.file_name().unwrap_or_default().to_string_lossy()
+                );
+            }
             return Ok(c.clone());
         }
     }

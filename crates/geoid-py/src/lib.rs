@@ -29,7 +29,7 @@ use pyo3::types::PyDict;
 fn py_err(e: geoid_core::Error) -> PyErr {
     let msg = e.to_string();
     match &e {
-        geoid_core::Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+        geoid_core::Error::Io { cause, .. } if cause.kind() == std::io::ErrorKind::NotFound => {
             PyFileNotFoundError::new_err(msg)
         }
         geoid_core::Error::Io { .. } => PyOSError::new_err(msg),
@@ -40,8 +40,8 @@ fn py_err(e: geoid_core::Error) -> PyErr {
 /// An error of the CLI's readers (anyhow), with its chain of causes as the CLI prints it.
 fn any_err(e: anyhow::Error) -> PyErr {
     match e.downcast_ref::<geoid_core::Error>() {
-        Some(geoid_core::Error::Io { source, .. })
-            if source.kind() == std::io::ErrorKind::NotFound =>
+        Some(geoid_core::Error::Io { cause, .. })
+            if cause.kind() == std::io::ErrorKind::NotFound =>
         {
             PyFileNotFoundError::new_err(format!("{e:#}"))
         }

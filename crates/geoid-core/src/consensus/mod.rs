@@ -482,7 +482,16 @@ pub fn run_with_progress(
             vox.n_views.iter().map(|&n| n as f64).sum::<f64>() / vox.len() as f64;
     }
     summary.seconds.voxels = t.elapsed().as_secs_f64();
-    if vox.is_empty() {
+    let kept = obs.view.len();
+    if vox.is_empty() && kept > 0 && vox.out_of_range * 2 >= kept {
+        tracing::warn!(
+            "{} of {kept} points fall outside the voxel grid at a voxel size of {voxel_size:e} \
+             (their voxel indices would overflow): the voxel size is far too small for this scene; \
+             leave --voxel-size unset (alpha x the median NN distance) or pass a larger one. The \
+             consensus is empty",
+            vox.out_of_range
+        );
+    } else if vox.is_empty() {
         tracing::warn!(
             "no voxel is seen by {} or more views: the views do not overlap (or the confidence filter \
              removed the overlap); the consensus is empty",
@@ -532,6 +541,17 @@ pub fn run_with_progress(
         &mut summary,
     );
     summary.seconds.visibility_targets = t.elapsed().as_secs_f64();
+    if !index.is_empty() {
+        for (m, counts) in summary.targets.iter().filter(|(_, c)| c.total == 0) {
+            tracing::warn!(
+                "no {m} targets although {} voxels were found: every {m} prediction on them is NaN, \
+                 infinite or an outlier, or no voxel is visible in a view (depth NaN or behind the \
+                 camera); the guided pass will leave {m} as it is ({} outliers)",
+                index.len(),
+                counts.outliers
+            );
+        }
+    }
 
     Ok(Consensus {
         config: config.clone(),

@@ -34,6 +34,26 @@ pub struct Geometry {
     pub cameras: Vec<Camera>,
 }
 
+/// How far an extrinsic's R may be from a rotation: VGGT's come from unit quaternions and
+/// COLMAP's too, orthonormal to f32 precision (1e-7); 1e-3 leaves room for f16-stored poses
+/// and refuses any real scale or shear.
+const ROTATION_TOLERANCE: f64 = 1e-3;
+
+/// The largest entry of |R R^T - I| and det R of the extrinsic's left 3 x 3.
+fn rotation_error(e: &[[f64; 4]; 3]) -> (f64, f64) {
+    let mut off: f64 = 0.0;
+    for i in 0..3 {
+        for j in 0..3 {
+            let dot: f64 = (0..3).map(|k| e[i][k] * e[j][k]).sum();
+            off = off.max((dot - if i == j { 1.0 } else { 0.0 }).abs());
+        }
+    }
+    let det = e[0][0] * (e[1][1] * e[2][2] - e[1][2] * e[2][1])
+        - e[0][1] * (e[1][0] * e[2][2] - e[1][2] * e[2][0])
+        + e[0][2] * (e[1][0] * e[2][1] - e[1][1] * e[2][0]);
+    (off, det)
+}
+
 impl Geometry {
     /// Number of views S.
     pub fn num_views(&self) -> usize {
@@ -108,6 +128,16 @@ impl Geometry {
                 "geometry: camera of view `{}` has non-finite entries, a focal length <= 0, or an intrinsic matrix whose lower rows are not [0, fy, cy], [0, 0, 1]",
                 self.views[i].name
             )));
+        }
+        for (c, v) in self.cameras.iter().zip(&self.views) {
+            let (off, det) = rotation_error(&c.extrinsic);
+            if off > ROTATION_TOLERANCE || (det - 1.0).abs() > ROTATION_TOLERANCE {
+                return Err(Error::input(format!(
+                    "geometry: camera of view `{}`: the R of its [R | t] is not a rotation (R R^T is {off:.3e} off the identity, det R = {det:.4}); \
+                     the extrinsic must be camera-from-world with an orthonormal R, since a scaled or mirrored one misplaces every point",
+                    v.name
+                )));
+            }
         }
         Ok(())
     }

@@ -32,6 +32,40 @@ use crate::io::atomic::write_bytes_atomic;
 use crate::map::Map;
 
 /// The formats [`read_image`] understands, for error messages.
+/// Default limit on the pixels of one image: 100 million, above the largest camera photos (a
+/// 61 MP full frame) and below what fits a 32 GB machine once decoded to f32 and processed.
+pub const MAX_PIXELS_DEFAULT: u64 = 100_000_000;
+
+static MAX_PIXELS: std::sync::atomic::AtomicU64 =
+    std::sync::atomic::AtomicU64::new(MAX_PIXELS_DEFAULT);
+
+/// Sets the limit on pixels per image for this process (the CLI's `--max-pixels`): a small file
+/// can declare a huge image (a decompression bomb), so the size in its header is checked
+/// against this before anything is allocated.
+pub fn set_max_pixels(n: u64) {
+    MAX_PIXELS.store(n, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Refuses a `width x height` image at `path` over the pixel limit, before it is decoded.
+fn check_pixels(path: &Path, width: u64, height: u64) -> Result<()> {
+    let limit = MAX_PIXELS.load(std::sync::atomic::Ordering::Relaxed);
+    let pixels = width.saturating_mul(height);
+    if pixels > limit {
+        return Err(Error::format(
+            path,
+            format!(
+                "declares {width} x {height} = {:.1} million pixels, over the limit of {:.1} million \
+                 per image (decoding it would take {:.1} GB); downscale it, or raise the limit with \
+                 --max-pixels {pixels} if the machine has the memory",
+                pixels as f64 / 1e6,
+                limit as f64 / 1e6,
+                pixels as f64 * 16.0 / 1e9
+            ),
+        ));
+    }
+    Ok(())
+}
+
 const SUPPORTED: &str = "supported: .png (8/16-bit gray, gray+alpha, RGB, RGBA, palette), \
                          .jpg/.jpeg (8-bit gray, YCbCr, RGB; baseline or progressive) and .exr";
 
@@ -106,6 +140,8 @@ fn read_png(path: &Path) -> Result<(Map, Option<Vec<f32>>)> {
     let mut reader = decoder
         .read_info()
         .map_err(|e| Error::format(path, format!("not a readable PNG: {e}")))?;
+    let (w, h) = reader.info().size();
+    check_pixels(path, w.into(), h.into())?;
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| Error::format(path, "PNG is too large to decode on this machine"))?;
@@ -230,6 +266,9 @@ fn decode_jpeg(path: &Path, bytes: &[u8]) -> Result<(Map, Option<u16>)> {
     let options = DecoderOptions::default().set_strict_mode(true);
     let mut headers = JpegDecoder::new_with_options(ZCursor::new(bytes), options);
     headers.decode_headers().map_err(unreadable)?;
+    if let Some((w, h)) = headers.dimensions() {
+        check_pixels(path, w as u64, h as u64)?;
+    }
     let orientation = headers.exif().and_then(|tiff| exif_orientation(tiff));
     let (out, channels) = match headers.input_colorspace() {
         Some(ColorSpace::Luma) => (ColorSpace::Luma, 1),
@@ -359,6 +398,14 @@ fn exif_orientation(tiff: &[u8]) -> Option<u16> {
 fn read_exr(path: &Path) -> Result<Map> {
     use exr::prelude::{FlatSamples, ReadChannels, ReadLayers};
 
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| match e {
+        exr::error::Error::Io(io) => Error::io(path, io),
+        other => Error::format(path, format!("not a readable OpenEXR file: {other}")),
+    })?;
+    for header in &meta.headers {
+        let size = header.layer_size;
+        check_pixels(path, size.0 as u64, size.1 as u64)?;
+    }
     let image = exr::prelude::read()
         .no_deep_data()
         .largest_resolution_level()

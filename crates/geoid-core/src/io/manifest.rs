@@ -1,6 +1,8 @@
 //! The stage manifest of a run: for every finished stage, a fingerprint of its inputs and
-//! settings and the outputs it wrote. A rerun skips a stage whose fingerprint is unchanged and
-//! whose outputs are all there, so an interrupted run resumes from its finished stages.
+//! settings, and the outputs it wrote with a fingerprint of each. A rerun skips a stage whose
+//! input fingerprint is unchanged and whose outputs are all there as it wrote them, so an
+//! interrupted run resumes from its finished stages, and a stage whose files were changed or
+//! lost one (a deleted map in a folder) is redone instead of handing them on.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -107,8 +109,12 @@ impl Fingerprint {
 pub struct StageRecord {
     /// Fingerprint of its inputs and settings.
     pub key: String,
-    /// Its outputs, relative to the run folder.
+    /// Its outputs (files or folders), relative to the run folder.
     pub outputs: Vec<String>,
+    /// The fingerprint of each output as the stage left it (see [`Fingerprint::path`]); a
+    /// record without them (an older manifest) counts as not done.
+    #[serde(default)]
+    pub output_keys: Vec<String>,
     /// Seconds it took.
     pub seconds: f64,
 }
@@ -142,21 +148,44 @@ impl Manifest {
         })
     }
 
-    /// Whether `stage` finished with this `key` and all its outputs are still there.
-    pub fn is_done(&self, stage: &str, key: &str) -> bool {
-        let root = self.path.parent().unwrap_or(Path::new("."));
-        self.stages
-            .get(stage)
-            .is_some_and(|r| r.key == key && r.outputs.iter().all(|o| root.join(o).exists()))
+    fn root(&self) -> &Path {
+        self.path.parent().unwrap_or(Path::new("."))
     }
 
-    /// Records a finished stage and writes the manifest (atomically).
+    /// The fingerprint of the output `o` as it is now, `None` when it is missing or unreadable.
+    fn output_key(&self, o: &str) -> Option<String> {
+        let mut f = Fingerprint::new();
+        f.path(&self.root().join(o)).ok().map(|f| f.hex())
+    }
+
+    /// Whether `stage` finished with this `key` and every output is still as it wrote it.
+    pub fn is_done(&self, stage: &str, key: &str) -> bool {
+        self.stages.get(stage).is_some_and(|r| {
+            r.key == key
+                && r.output_keys.len() == r.outputs.len()
+                && r.outputs
+                    .iter()
+                    .zip(&r.output_keys)
+                    .all(|(o, k)| self.output_key(o).as_ref() == Some(k))
+        })
+    }
+
+    /// Records a finished stage with the fingerprints of its outputs and writes the manifest
+    /// (atomically). An output the stage did not leave is an error: the stage is not done.
     pub fn record(&mut self, stage: &str, key: &str, outputs: &[&str], seconds: f64) -> Result<()> {
+        let output_keys = outputs
+            .iter()
+            .map(|o| {
+                let mut f = Fingerprint::new();
+                f.path(&self.root().join(o)).map(|f| f.hex())
+            })
+            .collect::<Result<Vec<_>>>()?;
         self.stages.insert(
             stage.to_string(),
             StageRecord {
                 key: key.to_string(),
                 outputs: outputs.iter().map(|s| s.to_string()).collect(),
+                output_keys,
                 seconds,
             },
         );
@@ -223,8 +252,29 @@ mod tests {
         assert_eq!(m.stages["predict"].seconds, 1.5);
         std::fs::remove_file(dir.path().join("out.txt")).unwrap();
         assert!(!m.is_done("predict", "k1"));
+        // A folder output: a changed or a lost file in it undoes the stage.
+        let maps = dir.path().join("maps");
+        std::fs::create_dir(&maps).unwrap();
+        std::fs::write(maps.join("a.exr"), "a").unwrap();
+        std::fs::write(maps.join("b.exr"), "b").unwrap();
+        let mut m = Manifest::load(&path).unwrap();
+        m.record("guided", "k", &["maps"], 1.0).unwrap();
+        assert!(m.is_done("guided", "k"));
+        std::fs::write(maps.join("a.exr"), "changed").unwrap();
+        assert!(!m.is_done("guided", "k"));
+        std::fs::write(maps.join("a.exr"), "a").unwrap();
+        assert!(m.is_done("guided", "k"));
+        std::fs::remove_file(maps.join("b.exr")).unwrap();
+        assert!(!m.is_done("guided", "k"));
+        // A record from before output fingerprints (none stored) is not done.
+        let mut old = m.stages["guided"].clone();
+        old.output_keys.clear();
+        m.stages.insert("old".into(), old);
+        assert!(!m.is_done("old", "k"));
+        assert!(m.record("absent", "k", &["nothing-here"], 0.0).is_err());
         let mut m = Manifest::load(&path).unwrap();
         m.forget("predict").unwrap();
+        m.forget("guided").unwrap();
         assert!(Manifest::load(&path).unwrap().stages.is_empty());
         std::fs::write(&path, "not json").unwrap();
         assert!(Manifest::load(&path).unwrap().stages.is_empty());

@@ -48,6 +48,40 @@ fn dtype_size(dtype: &str) -> Option<usize> {
     })
 }
 
+/// The format lays the tensors end to end over the whole data buffer: no overlap (two names
+/// for one byte range would alias) and no holes (bytes no tensor owns could carry anything).
+fn check_packed(path: &Path, tensors: &BTreeMap<String, TensorInfo>, data_len: u64) -> Result<()> {
+    let mut spans: Vec<(u64, u64, &str)> = tensors
+        .iter()
+        .map(|(n, t)| (t.begin, t.end, n.as_str()))
+        .collect();
+    spans.sort_unstable();
+    let mut at = 0;
+    for (begin, end, name) in spans {
+        if begin != at {
+            let what = if begin < at {
+                "overlaps the tensor before it"
+            } else {
+                "leaves a hole before it"
+            };
+            return Err(Error::format(
+                path,
+                format!(
+                    "tensor `{name}`: data_offsets [{begin}, {end}] {what} (the format lays tensors end to end); the file is corrupt or was not written as safetensors"
+                ),
+            ));
+        }
+        at = end;
+    }
+    if at != data_len {
+        return Err(Error::format(
+            path,
+            format!("{} bytes after the last tensor's data: the file is corrupt or was not written as safetensors", data_len - at),
+        ));
+    }
+    Ok(())
+}
+
 impl SafetensorsFile {
     /// Opens `path` and parses its header.
     pub fn open(path: &Path) -> Result<Self> {
@@ -111,8 +145,14 @@ impl SafetensorsFile {
                 .iter()
                 .try_fold(size, |acc, &d| acc.checked_mul(d))
                 .ok_or_else(|| bad("shape is too large"))?;
-            // A zero-sized dimension beside absurd others would still ask for absurd buffers.
-            if shape.iter().any(|&d| d as u64 > data_len.max(1) * 8) {
+            // A zero-sized dimension beside absurd others would still ask for absurd buffers;
+            // an empty tensor of sane sizes (no views) is the reader's to judge.
+            let limit = if bytes == 0 {
+                1 << 32
+            } else {
+                data_len.max(1) * 8
+            };
+            if shape.iter().any(|&d| d as u64 > limit) {
                 return Err(bad("shape is larger than the file could hold"));
             }
             if offs.1 < offs.0 || offs.1 > data_len || (offs.1 - offs.0) as usize != bytes {
@@ -130,6 +170,7 @@ impl SafetensorsFile {
                 },
             );
         }
+        check_packed(path, &tensors, data_len)?;
         Ok(SafetensorsFile {
             path: path.to_path_buf(),
             file,
@@ -601,5 +642,47 @@ mod tests {
             err.contains("bad.safetensors") && err.contains("not a safetensors file"),
             "{err}"
         );
+    }
+
+    /// A file with `header` (JSON) and `data` bytes.
+    fn raw(dir: &Path, header: &str, data: &[u8]) -> std::path::PathBuf {
+        let p = dir.join("raw.safetensors");
+        let mut bytes = (header.len() as u64).to_le_bytes().to_vec();
+        bytes.extend_from_slice(header.as_bytes());
+        bytes.extend_from_slice(data);
+        std::fs::write(&p, bytes).unwrap();
+        p
+    }
+
+    #[test]
+    fn overlapping_or_holed_data_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = |h: &str, n: usize| {
+            SafetensorsFile::open(&raw(dir.path(), h, &vec![0u8; n]))
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default()
+        };
+        let two = |a: [u64; 2], b: [u64; 2]| {
+            format!(
+                r#"{{"a": {{"dtype": "F32", "shape": [2], "data_offsets": [{}, {}]}}, "b": {{"dtype": "F32", "shape": [2], "data_offsets": [{}, {}]}}}}"#,
+                a[0], a[1], b[0], b[1]
+            )
+        };
+        assert_eq!(err(&two([0, 8], [8, 16]), 16), "");
+        let e = err(&two([0, 8], [4, 12]), 16);
+        assert!(e.contains("tensor `b`") && e.contains("overlaps"), "{e}");
+        let e = err(&two([0, 8], [0, 8]), 16);
+        assert!(e.contains("overlaps"), "{e}");
+        let e = err(&two([0, 8], [12, 20]), 20);
+        assert!(e.contains("leaves a hole"), "{e}");
+        let e = err(&two([0, 8], [8, 16]), 20);
+        assert!(e.contains("4 bytes after the last tensor"), "{e}");
+        // An empty tensor of sane sizes reads (the caller judges "no views"); absurd ones do not.
+        let empty = r#"{"p": {"dtype": "F32", "shape": [0, 392, 518, 3], "data_offsets": [0, 0]}}"#;
+        assert_eq!(err(empty, 0), "");
+        let absurd =
+            r#"{"p": {"dtype": "F32", "shape": [0, 99999999999], "data_offsets": [0, 0]}}"#;
+        assert!(err(absurd, 0).contains("larger than the file could hold"));
     }
 }

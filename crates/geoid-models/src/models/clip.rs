@@ -8,7 +8,7 @@ use serde::Deserialize;
 use tch::{nn, nn::Module, Tensor};
 
 use super::attention::multi_head_attention;
-use crate::config::{read_json, unsupported};
+use crate::config::{read_config, unsupported};
 use crate::error::{Error, Result};
 use crate::nn::{layer_norm, linear};
 
@@ -25,6 +25,8 @@ pub struct ClipTextConfig {
     pub max_position_embeddings: i64,
     pub hidden_act: String,
     pub layer_norm_eps: f64,
+    /// RGB<->X's pipeline masks the padding out of the prompt's attention when this is set.
+    pub use_attention_mask: bool,
 }
 
 impl Default for ClipTextConfig {
@@ -38,6 +40,7 @@ impl Default for ClipTextConfig {
             max_position_embeddings: 77,
             hidden_act: "quick_gelu".into(),
             layer_norm_eps: 1e-5,
+            use_attention_mask: false,
         }
     }
 }
@@ -58,9 +61,12 @@ impl ClipTextConfig {
 
     /// Reads `config.json`, refusing what the port does not implement.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let cfg: Self = read_json(path)?;
+        let cfg: Self = read_config(path)?;
         if cfg.hidden_act != "gelu" && cfg.hidden_act != "quick_gelu" {
             return Err(unsupported(path, "hidden_act", &cfg.hidden_act));
+        }
+        if cfg.use_attention_mask {
+            return Err(unsupported(path, "use_attention_mask", true));
         }
         if cfg.num_attention_heads <= 0 || cfg.hidden_size % cfg.num_attention_heads != 0 {
             return Err(Error::format(

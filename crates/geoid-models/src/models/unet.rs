@@ -6,19 +6,19 @@
 
 use std::path::Path;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use tch::{nn, nn::Module, Kind, Tensor};
 
 use super::attention::{Transformer2D, Transformer2DConfig};
 use super::resnet::{Downsample2D, ResnetBlock2D, ResnetConfig, Upsample2D};
-use crate::config::{read_json, unsupported, PerBlock};
+use crate::config::{read_config, unsupported, PerBlock};
 use crate::error::{Error, Result};
 use crate::nn::{conv2d, group_norm, linear};
 
 /// The fields of a diffusers UNet `config.json` this port reads, defaults as in diffusers.
 /// Fields for features the SD2 family does not use are read so that a config asking for them
 /// is refused.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(default)]
 #[allow(missing_docs)]
 pub struct UNetConfig {
@@ -56,6 +56,18 @@ pub struct UNetConfig {
     pub conv_in_kernel: i64,
     pub conv_out_kernel: i64,
     pub attention_type: String,
+    pub timestep_post_act: Option<String>,
+    pub time_embedding_act_fn: Option<String>,
+    pub time_embedding_dim: Option<i64>,
+    pub resnet_skip_time_act: bool,
+    pub num_class_embeds: Option<i64>,
+    pub class_embeddings_concat: bool,
+    pub projection_class_embeddings_input_dim: Option<i64>,
+    pub addition_time_embed_dim: Option<i64>,
+    pub encoder_hid_dim_type: Option<String>,
+    pub mid_block_only_cross_attention: Option<bool>,
+    pub cross_attention_norm: Option<String>,
+    pub reverse_transformer_layers_per_block: Option<serde_json::Value>,
 }
 
 impl Default for UNetConfig {
@@ -105,6 +117,18 @@ impl Default for UNetConfig {
             conv_in_kernel: 3,
             conv_out_kernel: 3,
             attention_type: cross("default"),
+            timestep_post_act: None,
+            time_embedding_act_fn: None,
+            time_embedding_dim: None,
+            resnet_skip_time_act: false,
+            num_class_embeds: None,
+            class_embeddings_concat: false,
+            projection_class_embeddings_input_dim: None,
+            addition_time_embed_dim: None,
+            encoder_hid_dim_type: None,
+            mid_block_only_cross_attention: None,
+            cross_attention_norm: None,
+            reverse_transformer_layers_per_block: None,
         }
     }
 }
@@ -137,7 +161,7 @@ impl UNetConfig {
 
     /// Reads `config.json`, refusing what the port does not implement.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let cfg: Self = read_json(path)?;
+        let cfg: Self = read_config(path)?;
         cfg.check(path)?;
         Ok(cfg)
     }
@@ -187,9 +211,40 @@ impl UNetConfig {
             ("attention_type", self.attention_type != "default"),
             ("conv_in_kernel", self.conv_in_kernel != 3),
             ("conv_out_kernel", self.conv_out_kernel != 3),
+            ("timestep_post_act", self.timestep_post_act.is_some()),
+            (
+                "time_embedding_act_fn",
+                self.time_embedding_act_fn.is_some(),
+            ),
+            (
+                "time_embedding_dim",
+                self.time_embedding_dim
+                    .is_some_and(|d| Some(d) != self.block_out_channels.first().map(|c| c * 4)),
+            ),
+            ("resnet_skip_time_act", self.resnet_skip_time_act),
+            ("num_class_embeds", self.num_class_embeds.is_some()),
+            ("class_embeddings_concat", self.class_embeddings_concat),
+            (
+                "projection_class_embeddings_input_dim",
+                self.projection_class_embeddings_input_dim.is_some(),
+            ),
+            (
+                "addition_time_embed_dim",
+                self.addition_time_embed_dim.is_some(),
+            ),
+            ("encoder_hid_dim_type", self.encoder_hid_dim_type.is_some()),
+            (
+                "mid_block_only_cross_attention",
+                self.mid_block_only_cross_attention == Some(true),
+            ),
+            ("cross_attention_norm", self.cross_attention_norm.is_some()),
+            (
+                "reverse_transformer_layers_per_block",
+                self.reverse_transformer_layers_per_block.is_some(),
+            ),
         ];
         if let Some((field, _)) = plain.iter().find(|(_, bad)| *bad) {
-            return Err(unsupported(path, field, "this value"));
+            return Err(unsupported(path, field, self.shown(field)));
         }
         for i in 0..n {
             self.heads(i)?;
@@ -199,6 +254,13 @@ impl UNetConfig {
             self.cross_attention_dim.get(i, n, "cross_attention_dim")?;
         }
         Ok(())
+    }
+
+    /// The value of `field` as the config would write it, for an error message.
+    fn shown(&self, field: &str) -> String {
+        serde_json::to_value(self)
+            .map(|v| v[field].to_string())
+            .unwrap_or_default()
     }
 
     /// Heads of down block `i` (diffusers takes `attention_head_dim` as the head count when

@@ -8,7 +8,7 @@ use tch::{nn, nn::Module, Tensor};
 
 use super::attention::SpatialSelfAttention;
 use super::resnet::{Downsample2D, ResnetBlock2D, ResnetConfig, Upsample2D};
-use crate::config::{read_json, unsupported};
+use crate::config::{read_config, unsupported};
 use crate::error::{Error, Result};
 use crate::nn::{conv2d, group_norm};
 
@@ -74,7 +74,7 @@ impl VaeConfig {
 
     /// Reads `config.json`, refusing what the port does not implement.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let cfg: Self = read_json(path)?;
+        let cfg: Self = read_config(path)?;
         let n = cfg.block_out_channels.len();
         if n == 0 || cfg.down_block_types.len() != n || cfg.up_block_types.len() != n {
             return Err(Error::format(
@@ -94,6 +94,13 @@ impl VaeConfig {
         }
         if cfg.act_fn != "silu" {
             return Err(unsupported(path, "act_fn", &cfg.act_fn));
+        }
+        // A shifted latent space is another VAE family's (SD3, Flux); neither reference pipeline
+        // subtracts it, so such a VAE would run silently wrong there and is refused here.
+        // `force_upcast` is read by neither Marigold's nor RGB<->X's pipeline, so it changes
+        // nothing and either value is accepted.
+        if let Some(s) = cfg.shift_factor.filter(|&s| s != 0.0) {
+            return Err(unsupported(path, "shift_factor", s));
         }
         Ok(cfg)
     }

@@ -8,6 +8,7 @@ use tch::{nn::VarStore, Device};
 
 use crate::device::Precision;
 use crate::error::Result;
+use crate::hub::{ModelFiles, Need};
 use crate::models::clip::{ClipTextConfig, ClipTextModel};
 use crate::models::unet::{UNet2DConditionModel, UNetConfig};
 use crate::models::vae::{AutoencoderKL, VaeConfig};
@@ -36,29 +37,58 @@ pub const DIFFUSERS_WEIGHTS: &str = "diffusion_pytorch_model";
 /// Weight-file stem of transformers components (the text encoder).
 pub const TRANSFORMERS_WEIGHTS: &str = "model";
 
-/// The files a pipeline with these components needs, each as alternatives (plain or fp16
-/// variant), for resolving a Hub id.
-pub fn needed_files(components: &[(&str, &str, &str)]) -> Vec<Vec<String>> {
-    let mut files = vec![vec!["model_index.json".to_string()]];
+/// The files a pipeline with these components needs, for resolving a Hub id: each config, and
+/// each weights file as the `variant` asked for (then the plain file as the fallback), or
+/// without a variant the plain file or else the fp16 one (Marigold v1.1 publishes only that).
+pub fn needed_files(components: &[(&str, &str, &str)], variant: Option<&str>) -> ModelFiles {
+    let mut required = vec![Need::one("model_index.json")];
     for (dir, config, stem) in components {
-        files.push(vec![format!("{dir}/{config}")]);
+        required.push(Need::one(format!("{dir}/{config}")));
         if !stem.is_empty() {
-            files.push(vec![
-                format!("{dir}/{stem}.safetensors"),
-                format!("{dir}/{stem}.fp16.safetensors"),
-            ]);
+            let plain = format!("{dir}/{stem}.safetensors");
+            required.push(match variant {
+                Some(v) => Need {
+                    alternatives: vec![format!("{dir}/{stem}.{v}.safetensors"), plain],
+                    prefer_first: true,
+                },
+                None => Need::any([plain, format!("{dir}/{stem}.fp16.safetensors")]),
+            });
         }
     }
-    files
+    ModelFiles {
+        required,
+        optional: Vec::new(),
+    }
 }
 
-/// The CLIP tokenizer files, as alternatives: the vocabulary and the merges, or the single
-/// `tokenizer.json` that holds both.
-pub fn tokenizer_files() -> Vec<Vec<String>> {
-    ["vocab.json", "merges.txt"]
-        .iter()
-        .map(|f| vec![format!("tokenizer/{f}"), "tokenizer/tokenizer.json".into()])
-        .collect()
+/// The CLIP tokenizer's files: the vocabulary and the merges, or the single `tokenizer.json`
+/// that holds both; its config and special-tokens map, which set the padding token, when the
+/// repository has them.
+pub fn add_tokenizer_files(files: &mut ModelFiles) {
+    for f in ["vocab.json", "merges.txt"] {
+        files.required.push(Need::any([
+            format!("tokenizer/{f}"),
+            "tokenizer/tokenizer.json".into(),
+        ]));
+    }
+    for f in crate::pipelines::tokenizer::SETTINGS_FILES {
+        files.optional.push(format!("tokenizer/{f}"));
+    }
+}
+
+/// Refuses a `model_index.json` whose text encoder is not transformers' `CLIPTextModel`: both
+/// pipelines condition on `text_encoder(ids)[0]`, which for `CLIPTextModelWithProjection` is
+/// the projected (`projection_dim`) pooled embedding, not the hidden states this port computes.
+pub fn check_text_encoder(index_path: &Path, entry: Option<&serde_json::Value>) -> Result<()> {
+    let class = entry.and_then(|e| e.get(1)).and_then(|c| c.as_str());
+    match class {
+        None | Some("CLIPTextModel") => Ok(()),
+        Some(other) => Err(crate::config::unsupported(
+            index_path,
+            "text_encoder",
+            other,
+        )),
+    }
 }
 
 fn build<M>(

@@ -17,6 +17,7 @@ use super::text_cache::empty_prompt_embedding;
 use crate::device::Precision;
 use crate::error::{Error, Result};
 use crate::guidance::GuidedModel;
+use crate::hub::ModelFiles;
 use crate::models::unet::UNet2DConditionModel;
 use crate::models::vae::AutoencoderKL;
 use crate::schedulers::{DdimConfig, DdimScheduler};
@@ -38,6 +39,8 @@ struct ModelIndex {
     default_processing_resolution: Option<i64>,
     #[serde(default)]
     target_properties: Option<serde_json::Value>,
+    #[serde(default)]
+    text_encoder: Option<serde_json::Value>,
 }
 
 /// How to run the pipeline; `None` takes the model's own default.
@@ -94,14 +97,17 @@ pub struct Marigold {
 }
 
 /// The files a Marigold pipeline folder must have.
-pub fn needed_files() -> Vec<Vec<String>> {
-    let mut files = components::needed_files(&[
-        ("unet", "config.json", DIFFUSERS_WEIGHTS),
-        ("vae", "config.json", DIFFUSERS_WEIGHTS),
-        ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
-        ("scheduler", "scheduler_config.json", ""),
-    ]);
-    files.extend(components::tokenizer_files());
+pub fn needed_files(variant: Option<&str>) -> ModelFiles {
+    let mut files = components::needed_files(
+        &[
+            ("unet", "config.json", DIFFUSERS_WEIGHTS),
+            ("vae", "config.json", DIFFUSERS_WEIGHTS),
+            ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
+            ("scheduler", "scheduler_config.json", ""),
+        ],
+        variant,
+    );
+    components::add_tokenizer_files(&mut files);
     files
 }
 
@@ -115,7 +121,7 @@ impl Marigold {
         variant: Option<&str>,
     ) -> Result<Self> {
         let index_path = root.join("model_index.json");
-        let index: ModelIndex = crate::config::read_json(&index_path)?;
+        let index: ModelIndex = crate::config::read_config(&index_path)?;
         if index.class_name != "MarigoldIntrinsicsPipeline" {
             return Err(Error::format(
                 &index_path,
@@ -143,6 +149,7 @@ impl Marigold {
                 ),
             ));
         }
+        components::check_text_encoder(&index_path, index.text_encoder.as_ref())?;
         let unet = components::unet(&root.join("unet"), variant, device, precision)?;
         let vae = components::vae(&root.join("vae"), variant, device, precision)?;
         let scheduler =

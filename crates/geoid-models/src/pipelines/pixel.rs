@@ -20,6 +20,7 @@ use crate::config::PerBlock;
 use crate::device::Precision;
 use crate::error::{Error, Result};
 use crate::guidance::GuidedModel;
+use crate::hub::ModelFiles;
 use crate::models::unet::{UNet2DConditionModel, UNetConfig};
 use crate::schedulers::{DdimConfig, DdimScheduler};
 
@@ -118,11 +119,14 @@ pub struct PixelIid {
 }
 
 /// The files the model folder must have.
-pub fn needed_files() -> Vec<Vec<String>> {
-    components::needed_files(&[
-        ("unet", "config.json", DIFFUSERS_WEIGHTS),
-        ("scheduler", "scheduler_config.json", ""),
-    ])
+pub fn needed_files() -> ModelFiles {
+    components::needed_files(
+        &[
+            ("unet", "config.json", DIFFUSERS_WEIGHTS),
+            ("scheduler", "scheduler_config.json", ""),
+        ],
+        None,
+    )
 }
 
 /// The zero context [1, 1, dim] of the cross-attention.
@@ -150,8 +154,7 @@ impl PixelIid {
                 ),
             ));
         }
-        let index: PixelIndex = serde_json::from_value(raw)
-            .map_err(|e| Error::format(&index_path, format!("bad model index: {e}")))?;
+        let index: PixelIndex = crate::config::parse_config(&index_path, raw)?;
         let unet = components::unet(&root.join("unet"), None, device, precision)?;
         let cfg = &unet.model.config;
         if cfg.in_channels != IMAGE_CHANNELS + PREDICTION_CHANNELS

@@ -13,10 +13,11 @@ use super::components::{self, Loaded, DIFFUSERS_WEIGHTS, TRANSFORMERS_WEIGHTS};
 use super::image_ops::{check_images, resize_antialias};
 use super::marigold::ProcessingGrid;
 use super::text_cache::prompt_embeddings;
-use super::tokenizer::ClipTokenizer;
+use super::tokenizer::{ClipTokenizer, SETTINGS_FILES};
 use crate::device::Precision;
 use crate::error::{Error, Result};
 use crate::guidance::GuidedModel;
+use crate::hub::{ModelFiles, Need};
 use crate::models::unet::UNet2DConditionModel;
 use crate::models::vae::AutoencoderKL;
 use crate::schedulers::{DdimConfig, DdimScheduler, TimestepSpacing};
@@ -144,6 +145,8 @@ pub struct RgbXOptions {
 struct ModelIndex {
     #[serde(rename = "_class_name", default)]
     class_name: String,
+    #[serde(default)]
+    text_encoder: Option<serde_json::Value>,
 }
 
 /// A loaded RGB<->X model.
@@ -161,16 +164,26 @@ pub struct RgbX {
 }
 
 /// The files an RGB<->X folder must have.
-pub fn needed_files() -> Vec<Vec<String>> {
-    let mut files = components::needed_files(&[
-        ("unet", "config.json", DIFFUSERS_WEIGHTS),
-        ("vae", "config.json", DIFFUSERS_WEIGHTS),
-        ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
-        ("scheduler", "scheduler_config.json", ""),
-    ]);
-    files.extend(components::tokenizer_files());
-    // Its padding token ("!", not CLIP's default) is in the config.
-    files.push(vec!["tokenizer/tokenizer_config.json".into()]);
+pub fn needed_files(variant: Option<&str>) -> ModelFiles {
+    let mut files = components::needed_files(
+        &[
+            ("unet", "config.json", DIFFUSERS_WEIGHTS),
+            ("vae", "config.json", DIFFUSERS_WEIGHTS),
+            ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
+            ("scheduler", "scheduler_config.json", ""),
+        ],
+        variant,
+    );
+    components::add_tokenizer_files(&mut files);
+    // Its padding token ("!", not CLIP's default) is in the tokenizer's settings: one of the
+    // two files must be there, and both are fetched.
+    let settings: Vec<String> = SETTINGS_FILES
+        .iter()
+        .map(|f| format!("tokenizer/{f}"))
+        .collect();
+    files.optional.retain(|f| !settings.contains(f));
+    files.required.push(Need::any(settings.clone()));
+    files.optional.extend(settings);
     files
 }
 
@@ -193,7 +206,7 @@ impl RgbX {
         variant: Option<&str>,
     ) -> Result<Self> {
         let index_path = root.join("model_index.json");
-        let index: ModelIndex = crate::config::read_json(&index_path)?;
+        let index: ModelIndex = crate::config::read_config(&index_path)?;
         if index.class_name == "MarigoldIntrinsicsPipeline" {
             return Err(Error::format(
                 &index_path,
@@ -207,6 +220,7 @@ impl RgbX {
                 index.class_name
             );
         }
+        components::check_text_encoder(&index_path, index.text_encoder.as_ref())?;
         let unet = components::unet(&root.join("unet"), variant, device, precision)?;
         let vae = components::vae(&root.join("vae"), variant, device, precision)?;
         let lc = vae.model.config.latent_channels;
@@ -223,11 +237,14 @@ impl RgbX {
             ));
         }
         let scheduler = scheduler_config(&root.join("scheduler").join("scheduler_config.json"))?;
-        let tokenizer_config = root.join("tokenizer").join("tokenizer_config.json");
-        if !tokenizer_config.is_file() {
+        let tokenizer_dir = root.join("tokenizer");
+        if !SETTINGS_FILES
+            .iter()
+            .any(|f| tokenizer_dir.join(f).is_file())
+        {
             return Err(Error::format(
-                &tokenizer_config,
-                "missing: RGB<->X pads its prompts with the token it names (\"!\", Stable Diffusion 2's), and CLIP's default would change every embedding; copy it from zheng95z/rgb-to-x",
+                &tokenizer_dir.join(SETTINGS_FILES[1]),
+                "missing, and tokenizer_config.json too: RGB<->X pads its prompts with the token they name (\"!\", Stable Diffusion 2's), and CLIP's default would change every embedding; copy them from zheng95z/rgb-to-x",
             ));
         }
         let tokenizer = ClipTokenizer::from_dir(&root.join("tokenizer"))?;

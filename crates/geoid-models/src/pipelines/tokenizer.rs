@@ -1,6 +1,7 @@
 //! The CLIP tokenizer (byte-level BPE with an end-of-word suffix), as transformers'
 //! `CLIPTokenizer` reads a diffusers `tokenizer/` folder: `vocab.json` + `merges.txt`, or the
-//! single `tokenizer.json`, with `tokenizer_config.json` for the padding token and length.
+//! single `tokenizer.json`, with `tokenizer_config.json` and `special_tokens_map.json` for the
+//! special tokens and the length.
 //! Text conditioning of RGB<->X goes through it, so its ids must be the reference's exactly:
 //! they are for text already in Unicode NFC without control characters (the five prompts are
 //! ASCII), which transformers' normaliser would otherwise clean first.
@@ -16,6 +17,10 @@ use crate::error::{Error, Result};
 const BOS: &str = "<|startoftext|>";
 const EOS: &str = "<|endoftext|>";
 const END_OF_WORD: &str = "</w>";
+
+/// The files beside the vocabulary that set the special tokens and the length, in the order
+/// transformers applies them (the second overrides the first).
+pub const SETTINGS_FILES: [&str; 2] = ["tokenizer_config.json", "special_tokens_map.json"];
 
 /// CLIP's pre-tokenizer (the special tokens are cut out before it runs): English
 /// contractions, runs of letters, single digits, runs of other non-space characters.
@@ -66,27 +71,49 @@ fn token_text(v: &Value) -> Option<&str> {
 }
 
 impl ClipTokenizer {
-    /// Reads the tokenizer in `dir`. Without `tokenizer_config.json` the padding and unknown
-    /// tokens are CLIP's defaults (end-of-text), as transformers takes them, with a warning:
-    /// Stable Diffusion 2's tokenizers pad with "!" instead.
+    /// Reads the tokenizer in `dir`. The special tokens are read as transformers reads them:
+    /// from `tokenizer_config.json`, each overridden by `special_tokens_map.json` where that
+    /// names it (the Stable Diffusion 2 tokenizers pad with "!" by the map while their config
+    /// says end-of-text), with the ids of added tokens (`tokenizer.json`'s `added_tokens`,
+    /// the config's `added_tokens_decoder`) before the vocabulary's. With neither file the
+    /// padding and unknown tokens are CLIP's defaults (end-of-text), with a warning.
     pub fn from_dir(dir: &Path) -> Result<Self> {
         let vocab_path = dir.join("vocab.json");
-        let (source, (vocab, merges)) = if vocab_path.is_file() {
+        let json = dir.join("tokenizer.json");
+        let (source, (mut vocab, merges)) = if vocab_path.is_file() {
             (vocab_path, read_vocab_and_merges(dir)?)
         } else {
-            let json = dir.join("tokenizer.json");
             let read = read_tokenizer_json(&json)?;
-            (json, read)
+            (json.clone(), read)
         };
-        let config_path = dir.join("tokenizer_config.json");
-        let config: Value = if config_path.is_file() {
-            crate::config::read_json(&config_path)?
-        } else {
+        if source != json && json.is_file() {
+            let v: Value = crate::config::read_json(&json)?;
+            add_tokens(&mut vocab, &v["added_tokens"]);
+        }
+        let settings = SETTINGS_FILES.map(|f| dir.join(f));
+        let [config, map] = &settings;
+        let config: Value = read_if_there(config)?;
+        let map: Value = read_if_there(map)?;
+        if config.is_null() && map.is_null() {
             tracing::warn!(
-                "{}: missing; padding with {EOS}, CLIP's default",
-                config_path.display()
+                "{}: neither {} nor {}; padding with {EOS}, CLIP's default",
+                dir.display(),
+                SETTINGS_FILES[0],
+                SETTINGS_FILES[1]
             );
-            Value::Null
+        }
+        if let Some(decoder) = config["added_tokens_decoder"].as_object() {
+            for (id, t) in decoder {
+                if let (Ok(id), Some(text)) = (id.parse::<i64>(), token_text(t)) {
+                    vocab.insert(text.to_string(), id);
+                }
+            }
+        }
+        let special = |key: &str, default: &str| -> String {
+            token_text(&map[key])
+                .or_else(|| token_text(&config[key]))
+                .unwrap_or(default)
+                .to_string()
         };
         let id = |tok: &str, what: &str| -> Result<i64> {
             vocab.get(tok).copied().ok_or_else(|| {
@@ -96,18 +123,23 @@ impl ClipTokenizer {
                 )
             })
         };
-        let pad_text = token_text(&config["pad_token"]).unwrap_or(EOS).to_string();
-        let unk_text = token_text(&config["unk_token"]).unwrap_or(EOS).to_string();
+        let texts = [
+            special("bos_token", BOS),
+            special("eos_token", EOS),
+            special("pad_token", EOS),
+            special("unk_token", EOS),
+        ];
+        let [bos_text, eos_text, pad_text, unk_text] = &texts;
         let (bos, eos, pad, unk) = (
-            id(BOS, "begin-of-text")?,
-            id(EOS, "end-of-text")?,
-            id(&pad_text, "padding")?,
-            id(&unk_text, "unknown")?,
+            id(bos_text, "begin-of-text")?,
+            id(eos_text, "end-of-text")?,
+            id(pad_text, "padding")?,
+            id(unk_text, "unknown")?,
         );
         let mut specials: Vec<(String, i64)> = Vec::new();
-        for (text, id) in [(BOS, bos), (EOS, eos), (&pad_text, pad), (&unk_text, unk)] {
+        for (text, id) in texts.iter().zip([bos, eos, pad, unk]) {
             if !specials.iter().any(|(s, _)| s == text) {
-                specials.push((text.to_string(), id));
+                specials.push((text.clone(), id));
             }
         }
         let max_length = config["model_max_length"]
@@ -267,14 +299,28 @@ fn read_vocab_and_merges(dir: &Path) -> Result<VocabAndMerges> {
     Ok((vocab, merges))
 }
 
-fn read_tokenizer_json(path: &Path) -> Result<VocabAndMerges> {
-    let v: Value = crate::config::read_json(path)?;
-    let mut vocab = parse_vocab(path, &v["model"]["vocab"])?;
-    for t in v["added_tokens"].as_array().into_iter().flatten() {
+/// The JSON at `path`, or null when there is no such file.
+fn read_if_there(path: &Path) -> Result<Value> {
+    if path.is_file() {
+        crate::config::read_json(path)
+    } else {
+        Ok(Value::Null)
+    }
+}
+
+/// Enters `tokenizer.json`'s `added_tokens` into `vocab`; their ids win, as in transformers.
+fn add_tokens(vocab: &mut HashMap<String, i64>, added: &Value) {
+    for t in added.as_array().into_iter().flatten() {
         if let (Some(c), Some(id)) = (t["content"].as_str(), t["id"].as_i64()) {
             vocab.insert(c.to_string(), id);
         }
     }
+}
+
+fn read_tokenizer_json(path: &Path) -> Result<VocabAndMerges> {
+    let v: Value = crate::config::read_json(path)?;
+    let mut vocab = parse_vocab(path, &v["model"]["vocab"])?;
+    add_tokens(&mut vocab, &v["added_tokens"]);
     let merges = v["model"]["merges"]
         .as_array()
         .ok_or_else(|| Error::format(path, "has no model.merges list: not a BPE tokenizer"))?
@@ -337,6 +383,51 @@ mod tests {
         assert_eq!(t.encode("d"), [9, 10, 10]);
         // Five words of one token each: truncated to 4 + BOS + EOS = 6.
         assert_eq!(t.encode_padded("a b c a b"), [9, 4, 5, 6, 4, 10]);
+    }
+
+    /// The Stable Diffusion 2 pair as published: the config pads with end-of-text, the map
+    /// with "!". transformers 5.27.1 (`CLIPTokenizer.from_pretrained` on such a folder) pads
+    /// with "!" (id 0); without the map, with end-of-text (49407 in CLIP's vocabulary).
+    #[test]
+    fn the_special_tokens_map_overrides_the_config_as_in_transformers() {
+        let d = tempfile::tempdir().unwrap();
+        toy(d.path());
+        let config = r#"{"pad_token": "<|endoftext|>", "model_max_length": 6,
+            "unk_token": {"__type": "AddedToken", "content": "<|endoftext|>"}}"#;
+        std::fs::write(d.path().join("tokenizer_config.json"), config).unwrap();
+        let t = ClipTokenizer::from_dir(d.path()).unwrap();
+        assert_eq!((t.pad, t.unk), (10, 10));
+        assert_eq!(t.encode_padded("a"), [9, 4, 10, 10, 10, 10]);
+        let map =
+            r#"{"pad_token": "!", "unk_token": {"content": "<|endoftext|>", "lstrip": false}}"#;
+        std::fs::write(d.path().join("special_tokens_map.json"), map).unwrap();
+        let t = ClipTokenizer::from_dir(d.path()).unwrap();
+        assert_eq!((t.pad, t.unk), (0, 10));
+        assert_eq!(t.encode_padded("a"), [9, 4, 10, 0, 0, 0]);
+    }
+
+    /// Added tokens take their ids from `tokenizer.json` or the config's
+    /// `added_tokens_decoder`, even beside `vocab.json`, so a padding token the vocabulary
+    /// lacks is found.
+    #[test]
+    fn added_tokens_give_the_special_tokens_their_ids() {
+        let d = tempfile::tempdir().unwrap();
+        toy(d.path());
+        let config = r#"{"pad_token": "<pad>", "model_max_length": 6,
+            "added_tokens_decoder": {"11": {"content": "<pad>", "special": true}}}"#;
+        std::fs::write(d.path().join("tokenizer_config.json"), config).unwrap();
+        let t = ClipTokenizer::from_dir(d.path()).unwrap();
+        assert_eq!(t.pad, 11);
+        let tokenizer_json =
+            r#"{"added_tokens": [{"id": 12, "content": "<pad>", "special": true}]}"#;
+        std::fs::write(d.path().join("tokenizer.json"), tokenizer_json).unwrap();
+        std::fs::write(
+            d.path().join("tokenizer_config.json"),
+            r#"{"pad_token": "<pad>"}"#,
+        )
+        .unwrap();
+        let t = ClipTokenizer::from_dir(d.path()).unwrap();
+        assert_eq!((t.pad, t.max_length), (12, 77));
     }
 
     #[test]

@@ -25,6 +25,10 @@ use crate::weights;
 pub const VGGT_1B: &str = "facebook/VGGT-1B";
 /// The weights file of the Hub repository.
 pub const WEIGHTS_FILE: &str = "model.safetensors";
+/// The model config in the Hub repo (written by `PyTorchModelHubMixin`).
+pub const CONFIG_FILE: &str = "config.json";
+/// The PyTorch pickle the vggt README downloads.
+const PICKLE_FILE: &str = "model.pt";
 /// The track head is not ported (the method does not use it); its tensors are skipped.
 const IGNORED: &[&str] = &["track_head."];
 /// The reference loader's grid width.
@@ -174,22 +178,75 @@ fn pad_centred(m: &Map, w: usize, h: usize, grid: &mut ViewGrid) -> Map {
 }
 
 /// The weights file of `spec`: a `.safetensors` file, a folder holding `model.safetensors`, or
-/// a Hub id resolved through the Hugging Face cache.
+/// a Hub id resolved through the Hugging Face cache. The PyTorch pickle the vggt README
+/// downloads (`model.pt`) is refused with the command that converts it: reading a pickle means
+/// running its code, which a file from elsewhere must not get to do.
 pub fn weights_file(spec: &str) -> Result<PathBuf> {
     let p = Path::new(spec);
     if p.is_file() {
-        return Ok(p.to_path_buf());
+        return if is_pickle(p) {
+            Err(pickle_refused(p))
+        } else {
+            Ok(p.to_path_buf())
+        };
     }
-    let root = hub::resolve(spec, &[vec![WEIGHTS_FILE.to_string()]])?;
+    let files = hub::ModelFiles {
+        required: vec![hub::Need::one(WEIGHTS_FILE)],
+        optional: vec![CONFIG_FILE.to_string()],
+    };
+    let root = match hub::resolve(spec, &files) {
+        Ok(root) => root,
+        Err(_) if p.join(PICKLE_FILE).is_file() => {
+            return Err(pickle_refused(&p.join(PICKLE_FILE)))
+        }
+        Err(e) => return Err(e),
+    };
     let file = root.join(WEIGHTS_FILE);
     if file.is_file() {
         Ok(file)
+    } else if root.join(PICKLE_FILE).is_file() {
+        Err(pickle_refused(&root.join(PICKLE_FILE)))
     } else {
         Err(Error::NotFound(format!(
             "{}: no {WEIGHTS_FILE}; download {VGGT_1B} (`huggingface-cli download {VGGT_1B}`) or pass the file",
             root.display()
         )))
     }
+}
+
+/// The model config beside a weights file (`config.json`, what the Hub repo of a
+/// `PyTorchModelHubMixin` model holds), if there is one.
+pub fn config_beside(weights: &Path) -> Option<PathBuf> {
+    weights
+        .parent()
+        .map(|d| d.join(CONFIG_FILE))
+        .filter(|c| c.is_file())
+}
+
+/// Whether `path` is a PyTorch checkpoint: a zip (`torch.save` since 1.6) or a bare pickle
+/// (protocol 2 and up start with 0x80), by its first bytes.
+fn is_pickle(path: &Path) -> bool {
+    let mut head = [0u8; 4];
+    let read =
+        std::fs::File::open(path).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head));
+    read.is_ok() && (head == *b"PK\x03\x04" || head[0] == 0x80)
+}
+
+fn pickle_refused(path: &Path) -> Error {
+    let out = path.with_file_name(WEIGHTS_FILE);
+    Error::format(
+        path,
+        format!(
+            "is a PyTorch pickle, which geoid does not read (loading one runs code from the file). \
+             Convert it once with torch and safetensors installed:\n  python -c \"import torch; from safetensors.torch import save_file; \
+             sd = torch.load('{}', map_location='cpu', weights_only=True); \
+             save_file({{k: v.contiguous().clone() for k, v in sd.items()}}, '{}')\"\n\
+             then pass {} (or download {VGGT_1B}'s {WEIGHTS_FILE} with `huggingface-cli download {VGGT_1B} {WEIGHTS_FILE}`).",
+            path.display(),
+            out.display(),
+            out.display()
+        ),
+    )
 }
 
 /// A loaded VGGT.

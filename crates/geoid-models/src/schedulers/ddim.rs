@@ -8,7 +8,7 @@ use serde::Deserialize;
 use tch::{Device, Kind, Tensor};
 
 use super::{BetaSchedule, PredictionType, TimestepSpacing};
-use crate::config::{read_json, unsupported};
+use crate::config::{parse_config, read_json, unsupported};
 use crate::error::{Error, Result};
 
 /// The fields of a diffusers `scheduler_config.json` DDIM reads, defaults as in diffusers.
@@ -89,8 +89,7 @@ impl DdimConfig {
     }
 
     fn from_value(path: &Path, raw: serde_json::Value) -> Result<Self> {
-        let cfg: Self = serde_json::from_value(raw)
-            .map_err(|e| Error::format(path, format!("not a valid scheduler config: {e}")))?;
+        let cfg: Self = parse_config(path, raw)?;
         if cfg.thresholding {
             return Err(unsupported(path, "thresholding", true));
         }

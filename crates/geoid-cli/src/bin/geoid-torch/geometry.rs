@@ -8,7 +8,9 @@ use anyhow::{bail, Context, Result};
 use geoid_core::geometry::{self, Geometry};
 use geoid_models::device::{check_precision, parse_device, vggt_default_precision, Precision};
 use geoid_models::models::vggt::VggtConfig;
-use geoid_models::pipelines::vggt::{preprocess, weights_file, Mode, VggtGeometry, VGGT_1B, WIDTH};
+use geoid_models::pipelines::vggt::{
+    config_beside, preprocess, weights_file, Mode, VggtGeometry, VGGT_1B, WIDTH,
+};
 use geoid_models::predict::{list_images, InputImage};
 use geoid_models::tch::Device;
 
@@ -46,12 +48,13 @@ pub struct VggtArgs {
 }
 
 impl VggtArgs {
-    /// The model config.
-    pub fn config(&self) -> Result<VggtConfig> {
-        let Some(path) = &self.vggt_config else {
-            return Ok(VggtConfig::vggt_1b());
-        };
-        Ok(VggtConfig::from_file(path)?)
+    /// The model config of the weights file `weights`: --vggt-config, else the `config.json`
+    /// beside the weights (the Hub repo's), else VGGT-1B's.
+    pub fn config(&self, weights: &Path) -> Result<VggtConfig> {
+        match self.vggt_config.clone().or_else(|| config_beside(weights)) {
+            Some(path) => Ok(VggtConfig::from_file(&path)?),
+            None => Ok(VggtConfig::vggt_1b()),
+        }
     }
 
     /// The precision VGGT runs at on `device`.
@@ -66,9 +69,9 @@ impl VggtArgs {
 
     /// Runs VGGT on `images`.
     pub fn run(&self, weights: &str, device: &str, images: &[InputImage]) -> Result<Geometry> {
-        let cfg = self.config()?;
         let file = weights_file(weights)
             .with_context(|| format!("finding the VGGT weights ({weights})"))?;
+        let cfg = self.config(&file)?;
         let device = parse_device(device)?;
         let precision = self.precision(device)?;
         let pb = spinner("loading VGGT");

@@ -18,12 +18,13 @@ use geoid_cli::progress::bar;
 
 /// The sampler's settings from the command line's.
 pub trait GuideConfig {
-    /// The sampler's config for the predictor `kind`.
-    fn config(&self, kind: PredictorKind) -> Result<GuidanceConfig>;
+    /// The sampler's config for the predictor `kind` sampling in `steps` steps; refused when
+    /// it would guide none of them.
+    fn config(&self, kind: PredictorKind, steps: usize) -> Result<GuidanceConfig>;
 }
 
 impl GuideConfig for GuideArgs {
-    fn config(&self, kind: PredictorKind) -> Result<GuidanceConfig> {
+    fn config(&self, kind: PredictorKind, steps: usize) -> Result<GuidanceConfig> {
         if !(0.0..=1.0).contains(&self.guide_from) {
             bail!("--guide-from {} must lie in [0, 1]", self.guide_from);
         }
@@ -31,7 +32,7 @@ impl GuideConfig for GuideArgs {
         if !(lr.is_finite() && lr > 0.0) {
             bail!("--lr {lr} must be a positive number");
         }
-        Ok(GuidanceConfig {
+        let cfg = GuidanceConfig {
             optimizer: match self.optimizer {
                 Optimizer::Adam => OptimizerKind::Adam,
                 Optimizer::Sgd => OptimizerKind::Sgd,
@@ -39,7 +40,16 @@ impl GuideConfig for GuideArgs {
             lr,
             guide_from: self.guide_from,
             grad_through_unet: self.grad_through_unet,
-        })
+        };
+        // The guided maps would be the unguided ones, reported as a 0 % change.
+        if !(0..steps).any(|k| cfg.guided(k, steps)) {
+            bail!(
+                "--steps {steps} with --guide-from {} guides no step (step k of N is guided when k >= guide-from x N); \
+                 take more steps or a smaller --guide-from",
+                self.guide_from
+            );
+        }
+        Ok(cfg)
     }
 }
 
@@ -93,7 +103,9 @@ struct Summary {
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
     check_output(&a.out, &[&a.images, &a.consensus])?;
-    let cfg = a.guide.config(a.model.kind())?;
+    let cfg = a
+        .guide
+        .config(a.model.kind(), a.model.paper_steps_and_resolution().0)?;
     let png = a.model.png()?;
     let opts = a.model.options(true, 1, 1)?;
     let consensus = consensus_file::read(&a.consensus)?;

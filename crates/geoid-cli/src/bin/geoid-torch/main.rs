@@ -16,7 +16,7 @@ mod train;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use geoid_cli::cli::{finish, torch_error_message, CoreCommand, Verbosity};
+use geoid_cli::cli::{finish, torch_error_message, CoreCommand, Limits, Verbosity};
 use geoid_cli::commands::bench::{self, CoreBench};
 use geoid_cli::commands::bench_consistency;
 
@@ -35,6 +35,8 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 struct Cli {
     #[command(flatten)]
     log: Verbosity,
+    #[command(flatten)]
+    limits: Limits,
     #[command(subcommand)]
     command: Command,
 }
@@ -151,6 +153,7 @@ fn main() -> ExitCode {
     }
     let cli = Cli::parse();
     cli.log.init();
+    cli.limits.apply();
     finish(match cli.command {
         Command::Core(c) => c.run(),
         Command::Demo(a) => demo::run(a),

@@ -100,6 +100,11 @@ pub struct Loaded {
     pub device: String,
 }
 
+/// The largest processing resolution accepted: 8 x the paper's 512. The first attention
+/// layer's scores grow with the fourth power of the side (at 4096, a 512 x 512 latent, 262 k
+/// tokens attend to each other), so beyond this no machine holds a pass.
+const MAX_RESOLUTION: i64 = 4096;
+
 impl ModelArgs {
     /// The predictor asked for.
     pub fn kind(&self) -> PredictorKind {
@@ -117,7 +122,7 @@ impl ModelArgs {
     /// embedded model unpacked.
     pub fn root(&self) -> Result<PathBuf> {
         let kind = self.kind();
-        model_root(kind, self.weights.as_deref())
+        model_root(kind, self.weights.as_deref(), self.variant.as_deref())
             .with_context(|| format!("finding the {} weights", kind.name()))
     }
 
@@ -154,6 +159,16 @@ impl ModelArgs {
         } else {
             (self.steps, self.resolution)
         };
+        if let Some(r) = resolution.filter(|r| !(0..=MAX_RESOLUTION).contains(r)) {
+            bail!(
+                "--resolution {r}: the processing grid's longer side must lie in 0 (the input size) to \
+                 {MAX_RESOLUTION}; the models were trained at 512-768, and the UNet's attention memory grows \
+                 with the fourth power of the side"
+            );
+        }
+        if steps == Some(0) {
+            bail!("--steps 0: a pass needs at least one DDIM step");
+        }
         Ok(PredictorOptions {
             steps,
             resolution,

@@ -224,12 +224,12 @@ pub fn run(a: Args) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let _lock = lock_output(&a.out)?;
     let kind = a.model.kind();
-    let cfg = a.guide.config(kind)?;
+    let (steps, resolution) = a.model.paper_steps_and_resolution();
+    let cfg = a.guide.config(kind, steps)?;
     let png = a.model.png()?;
     let images = select(list_images(&a.images)?, a.views, a.view_seed)?;
     let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
     let opts = a.model.options(true, 1, 1)?;
-    let (steps, resolution) = a.model.paper_steps_and_resolution();
     let mut stages = Stages {
         manifest: Manifest::load(&a.out.join("manifest.json"))?,
         out: a.out.clone(),
@@ -258,14 +258,13 @@ pub fn run(a: Args) -> Result<()> {
     // The model's own files (configs and weights), not whatever else its folder holds (the
     // cached text embedding is written there on first use).
     let root = a.model.root()?;
-    for alternatives in kind.needed_files() {
-        for f in alternatives
-            .iter()
-            .map(|f| root.join(f))
-            .filter(|f| f.is_file())
-        {
-            fp_model.str(&f.to_string_lossy()).path(&f)?;
-        }
+    for f in kind
+        .needed_files(a.model.variant.as_deref())
+        .names()
+        .map(|f| root.join(f))
+        .filter(|f| f.is_file())
+    {
+        fp_model.str(&f.to_string_lossy()).path(&f)?;
     }
 
     // Geometry: the views used, by name, from the given file or from VGGT.
@@ -290,7 +289,7 @@ pub fn run(a: Args) -> Result<()> {
                 .path(&file)?
                 .str(&format!(
                     "{:?} {:?} {} {:?}",
-                    a.vggt.config()?,
+                    a.vggt.config(&file)?,
                     a.vggt.mode,
                     a.vggt.width,
                     a.vggt
@@ -325,7 +324,7 @@ pub fn run(a: Args) -> Result<()> {
         .str(&fp_images.hex())
         .str(&fp_model.hex())
         .hex();
-    stages.run("unguided", &unguided_key, &["unguided/views.json"], |out| {
+    stages.run("unguided", &unguided_key, &["unguided"], |out| {
         let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
         let pb = bar(images.len() as u64, "unguided pass");
         let p = l.model.predict(&images, &opts, &mut l.noise, |name| {
@@ -345,7 +344,7 @@ pub fn run(a: Args) -> Result<()> {
     stages.run(
         "consensus",
         &consensus_key,
-        &["consensus.safetensors"],
+        &["consensus.safetensors", "consensus.json"],
         |out| {
             let pb = spinner("consensus");
             let g = geometry::file::read(&out.join("geometry.safetensors"))?;
@@ -370,7 +369,7 @@ pub fn run(a: Args) -> Result<()> {
         .str(&fp_model.hex())
         .str(&format!("{cfg:?}"))
         .hex();
-    stages.run("guided", &guided_key, &["guided/views.json"], |out| {
+    stages.run("guided", &guided_key, &["guided"], |out| {
         let c = consensus_file::read(&out.join("consensus.safetensors"))?;
         let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
         let pb = bar(images.len() as u64, "guided pass");

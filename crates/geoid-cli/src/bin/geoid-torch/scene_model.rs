@@ -58,7 +58,7 @@ impl Runner {
     fn load(a: &ConsistencyBench, model: Model, scene: &Scene) -> Result<Self> {
         let kind = model.kind();
         let device = parse_device(&a.device)?;
-        let root = model_root(kind, a.weights.as_deref())?;
+        let root = model_root(kind, a.weights.as_deref(), None)?;
         let predictor = Predictor::load(kind, &root, device, Precision::F32, None)?;
         let listed = list_images(&scene.dir.join("images"))?;
         let images = scene
@@ -72,8 +72,9 @@ impl Runner {
                     .with_context(|| format!("the scene has no image of view {}", v.name))
             })
             .collect::<Result<Vec<_>>>()?;
+        let steps = a.steps.unwrap_or(kind.paper_steps());
         let opts = PredictorOptions {
-            steps: Some(a.steps.unwrap_or(kind.paper_steps())),
+            steps: Some(steps),
             resolution: Some(a.resolution.unwrap_or(kind.paper_resolution())),
             ensemble: 1,
             batch_size: 1,
@@ -87,7 +88,7 @@ impl Runner {
                 .unwrap_or_else(|| kind.hub_id().unwrap_or("embedded").to_string()),
             images,
             opts,
-            guidance: a.guide.config(kind)?,
+            guidance: a.guide.config(kind, steps)?,
             noise_seed: a.noise_seed,
             seconds_guided: 0.0,
             guided_views: 0,

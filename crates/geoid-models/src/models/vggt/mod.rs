@@ -157,6 +157,13 @@ pub struct VggtConfig {
     pub dpt: DptConfig,
     /// The camera head.
     pub camera: CameraConfig,
+    /// The heads the Hub config switches (`VGGT(enable_camera=..., ...)`); geoid needs these
+    /// three, and skips the track head whatever `enable_track` says.
+    pub enable_camera: bool,
+    /// See `enable_camera`.
+    pub enable_depth: bool,
+    /// See `enable_camera`.
+    pub enable_point: bool,
 }
 
 impl Default for VggtConfig {
@@ -176,6 +183,9 @@ impl Default for VggtConfig {
             dino: DinoConfig::default(),
             dpt: DptConfig::default(),
             camera: CameraConfig::default(),
+            enable_camera: true,
+            enable_depth: true,
+            enable_point: true,
         }
     }
 }
@@ -192,8 +202,19 @@ impl VggtConfig {
     pub fn from_file(path: &Path) -> Result<Self> {
         let value: serde_json::Value = read_json(path)?;
         let value = value.get("config").cloned().unwrap_or(value);
-        let cfg: Self = serde_json::from_value(value)
-            .map_err(|e| Error::format(path, format!("not a VGGT config: {e}")))?;
+        let cfg: Self = crate::config::parse_config(path, value)?;
+        for (head, on) in [
+            ("enable_camera", cfg.enable_camera),
+            ("enable_depth", cfg.enable_depth),
+            ("enable_point", cfg.enable_point),
+        ] {
+            if !on {
+                return Err(Error::format(
+                    path,
+                    format!("{head} is false: geoid needs VGGT's camera, depth and point heads"),
+                ));
+            }
+        }
         cfg.validate()
             .map_err(|e| Error::format(path, e.to_string()))?;
         Ok(cfg)
