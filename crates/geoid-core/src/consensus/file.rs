@@ -12,12 +12,17 @@ use crate::consensus::{
     check_config, Consensus, ConsensusConfig, ModalityConsensus, Summary, TargetList, Targets,
 };
 use crate::error::{Error, Result};
+use crate::io::atomic::Durability;
 use crate::io::safetensors::{check_shape, SafetensorsFile, SafetensorsWriter, TensorData};
 use crate::io::views::{parse_view_list, views_json, VIEWS_KEY};
 use crate::predictions::Modality;
 
-/// Value of the `format` metadata entry.
-pub const FORMAT: &str = "geoid-consensus-1";
+/// Value of the `format` metadata entry. Format 2 dropped `{m}_target_view` (the view of a
+/// target follows from `{m}_target_offsets`) and stores `{m}_target_pixel` as u16 when every
+/// target sits on an integer pixel (the `pixel` form always does): a quarter less to write.
+pub const FORMAT: &str = "geoid-consensus-2";
+/// The format before that, still read.
+const FORMAT_1: &str = "geoid-consensus-1";
 /// Metadata key of the depth grids.
 const GEOMETRY_VIEWS_KEY: &str = "geometry_views";
 
@@ -26,7 +31,9 @@ fn to_i32(v: &[u32]) -> Vec<i32> {
 }
 
 /// Writes the consensus atomically (its summary goes into the metadata too; the JSON next to it
-/// is [`write_summary`]'s, so a caller can add what it measured after this write).
+/// is [`write_summary`]'s, so a caller can add what it measured after this write), without the
+/// flush to disk ([`Durability::Renamed`]): it is made again from the geometry and predictions
+/// in seconds, and a file cut short by a power loss is refused on reading.
 pub fn write(path: &Path, c: &Consensus) -> Result<()> {
     let n = c.len();
     let s = c.views.len();
@@ -48,11 +55,11 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
             )
         })
         .collect();
-    let target_names: Vec<[String; 6]> = c
+    let target_names: Vec<[String; 5]> = c
         .targets
         .iter()
         .map(|t| {
-            ["offsets", "view", "pixel", "value", "weight", "voxels"]
+            ["offsets", "pixel", "value", "weight", "voxels"]
                 .map(|f| format!("{}_target_{f}", t.modality.name()))
         })
         .collect();
@@ -69,8 +76,14 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
         })
         .collect();
     let offsets_i32: Vec<Vec<i32>> = offsets.iter().map(|o| to_i32(o)).collect();
+    let pixels_u16: Vec<Option<Vec<Vec<u16>>>> = c
+        .targets
+        .iter()
+        .map(|t| t.views.iter().map(|l| integer_pixels(&l.pixel)).collect())
+        .collect();
 
     let mut out = SafetensorsWriter::new();
+    out.durability(Durability::Renamed);
     out.add("voxel_index", &[n, 3], TensorData::I32(&index));
     out.add("voxel_center", &[n, 3], TensorData::F32(&centre));
     out.add("voxel_views", &[n], TensorData::I32(&n_views));
@@ -86,19 +99,22 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
         let total = t.total();
         let ch = t.modality.channels();
         out.add(&names[0], &[s + 1], TensorData::I32(&offsets_i32[k]));
-        out.add(&names[1], &[total], TensorData::RunIndex(&offsets[k]));
-        let pixel = t
-            .views
-            .iter()
-            .map(|l| bytemuck::cast_slice(&l.pixel[..]))
-            .collect();
-        out.add(&names[2], &[total, 2], TensorData::F32Parts(pixel));
+        let pixel = match &pixels_u16[k] {
+            Some(views) => TensorData::U16Parts(views.iter().map(|v| &v[..]).collect()),
+            None => TensorData::F32Parts(
+                t.views
+                    .iter()
+                    .map(|l| bytemuck::cast_slice(&l.pixel[..]))
+                    .collect(),
+            ),
+        };
+        out.add(&names[1], &[total, 2], pixel);
         let value = t.views.iter().map(|l| &l.value[..]).collect();
-        out.add(&names[3], &[total, ch], TensorData::F32Parts(value));
+        out.add(&names[2], &[total, ch], TensorData::F32Parts(value));
         let weight = t.views.iter().map(|l| &l.weight[..]).collect();
-        out.add(&names[4], &[total], TensorData::F32Parts(weight));
+        out.add(&names[3], &[total], TensorData::F32Parts(weight));
         let voxels = t.views.iter().map(|l| &l.voxels[..]).collect();
-        out.add(&names[5], &[total], TensorData::U32Parts(voxels));
+        out.add(&names[4], &[total], TensorData::U32Parts(voxels));
     }
     out.add(
         "depth",
@@ -120,6 +136,16 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
         serde_json::to_string(&c.summary).expect("summary serialises"),
     );
     out.write(path)
+}
+
+/// The pixels as u16 pairs when every one is an integer in u16 range (exactly representable,
+/// so reading them back as f32 gives the same numbers), else `None`.
+fn integer_pixels(pixel: &[[f32; 2]]) -> Option<Vec<u16>> {
+    pixel
+        .iter()
+        .flatten()
+        .map(|&x| (x.fract() == 0.0 && (0.0..=u16::MAX as f32).contains(&x)).then_some(x as u16))
+        .collect()
 }
 
 /// Writes the JSON summary next to a consensus file (same path, `.json`), atomically.
@@ -146,6 +172,14 @@ fn pairs(v: Vec<f32>) -> Vec<[f32; 2]> {
     v.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
 }
 
+/// Target pixels, from f32 or (integer pixels, format 2) u16.
+fn read_pixels(f: &mut SafetensorsFile, name: &str) -> Result<Vec<f32>> {
+    if f.info(name).is_some_and(|i| i.dtype == "U16") {
+        return Ok(f.read_i64(name)?.1.into_iter().map(|x| x as f32).collect());
+    }
+    Ok(f.read_f32(name)?.1)
+}
+
 fn views_of(f: &SafetensorsFile, key: &str, path: &Path) -> Result<Vec<crate::grid::ViewGrid>> {
     let Some(meta) = f.metadata(key) else {
         return Err(Error::format(path, format!("has no `{key}` metadata")));
@@ -156,7 +190,7 @@ fn views_of(f: &SafetensorsFile, key: &str, path: &Path) -> Result<Vec<crate::gr
 /// Reads a consensus file.
 pub fn read(path: &Path) -> Result<Consensus> {
     let mut f = SafetensorsFile::open(path)?;
-    if f.metadata("format") != Some(FORMAT) {
+    if !matches!(f.metadata("format"), Some(FORMAT | FORMAT_1)) {
         return Err(Error::format(
             path,
             format!("is not a consensus file (metadata `format` is not `{FORMAT}`); make one with `geoid consensus`"),
@@ -250,7 +284,7 @@ pub fn read(path: &Path) -> Result<Consensus> {
         });
         let tn = |f: &str| format!("{name}_target_{f}");
         let offsets = u32s(path, &tn("offsets"), f.read_i64(&tn("offsets"))?.1)?;
-        let pixel = pairs(f.read_f32(&tn("pixel"))?.1);
+        let pixel = pairs(read_pixels(&mut f, &tn("pixel"))?);
         let value = f.read_f32(&tn("value"))?.1;
         let weight = f.read_f32(&tn("weight"))?.1;
         let voxels = u32s(path, &tn("voxels"), f.read_i64(&tn("voxels"))?.1)?;

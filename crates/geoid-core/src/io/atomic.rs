@@ -7,8 +7,36 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
-/// Writes `path` through `fill`, atomically: the content appears whole or not at all.
+/// What a finished atomic write promises beyond "the content appears whole or not at all",
+/// which the rename gives either way (a writer killed at any point, kill -9 included, leaves
+/// the old file or none, and its temp file is removed by the next write).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Durability {
+    /// The data is flushed to the disk (`fdatasync`: data and size, not timestamps, which is
+    /// all a reader needs) before the rename, so it survives a power loss that follows. For
+    /// what is expensive to make again: geometry from a model, predictions, guided results.
+    #[default]
+    Synced,
+    /// The rename without the flush. After a power loss or kernel crash the file may be
+    /// missing, empty or short (never a mix of old and new: ext4 flushes a file renamed over
+    /// another before the rename commits); the safetensors reader checks every tensor against
+    /// the file's length, so a short file is refused, not misread. For outputs that are cheap to
+    /// make again from inputs that stay on disk: the consensus file, where the flush of its
+    /// 150 MB at 16 views cost about a third of the write.
+    Renamed,
+}
+
+/// Writes `path` through `fill`, atomically and [`Durability::Synced`].
 pub fn write_atomic<F>(path: &Path, fill: F) -> Result<()>
+where
+    F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
+{
+    write_atomic_with(path, Durability::Synced, fill)
+}
+
+/// Writes `path` through `fill`, atomically: the content appears whole or not at all; and as
+/// durable as `durability` says.
+pub fn write_atomic_with<F>(path: &Path, durability: Durability, fill: F) -> Result<()>
 where
     F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 {
@@ -22,7 +50,9 @@ where
         let mut w = BufWriter::with_capacity(1 << 20, file);
         fill(&mut w)?;
         w.flush()?;
-        w.get_ref().sync_all()?;
+        if durability == Durability::Synced {
+            w.get_ref().sync_data()?;
+        }
         Ok(())
     })();
     if let Err(e) = result {

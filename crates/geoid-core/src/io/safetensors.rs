@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use serde_json::{Map as JsonMap, Value};
 
 use crate::error::{Error, Result};
-use crate::io::atomic::write_atomic;
+use crate::io::atomic::{write_atomic_with, Durability};
 
 /// Largest header this reader accepts, as the reference implementation does (100 MB).
 const MAX_HEADER: u64 = 100_000_000;
@@ -250,7 +250,7 @@ impl SafetensorsFile {
         })
     }
 
-    /// A tensor converted to i64 (from I32, I64, U8, U32 or BOOL), with its shape.
+    /// A tensor converted to i64 (from I32, I64, U8, U16, U32 or BOOL), with its shape.
     pub fn read_i64(&mut self, name: &str) -> Result<(Vec<usize>, Vec<i64>)> {
         let (info, buf) = self.raw(name)?;
         let data = match info.dtype.as_str() {
@@ -265,6 +265,10 @@ impl SafetensorsFile {
             "I64" => buf
                 .chunks_exact(8)
                 .map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes")))
+                .collect(),
+            "U16" => buf
+                .chunks_exact(2)
+                .map(|c| u16::from_le_bytes([c[0], c[1]]) as i64)
                 .collect(),
             "U8" | "BOOL" => buf.iter().map(|&b| b as i64).collect(),
             other => {
@@ -359,9 +363,8 @@ pub enum TensorData<'a> {
     F32Parts(Vec<&'a [f32]>),
     /// u32 data in several slices, written one after another.
     U32Parts(Vec<&'a [u32]>),
-    /// I32 run indices: `i` repeated `offsets[i + 1] - offsets[i]` times (a per-row group index
-    /// written without materialising it).
-    RunIndex(&'a [u32]),
+    /// u16 data in several slices, written one after another.
+    U16Parts(Vec<&'a [u16]>),
 }
 
 impl TensorData<'_> {
@@ -371,9 +374,9 @@ impl TensorData<'_> {
             TensorData::I32(_) => "I32",
             TensorData::U32(_) => "U32",
             TensorData::U8(_) => "U8",
-            TensorData::RunIndex(_) => "I32",
             TensorData::F32Parts(_) => "F32",
             TensorData::U32Parts(_) => "U32",
+            TensorData::U16Parts(_) => "U16",
         }
     }
 
@@ -383,9 +386,9 @@ impl TensorData<'_> {
             TensorData::I32(d) => d.len() * 4,
             TensorData::U32(d) => d.len() * 4,
             TensorData::U8(d) => d.len(),
-            TensorData::RunIndex(o) => o.last().map_or(0, |&l| l as usize - o[0] as usize) * 4,
             TensorData::F32Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 4,
             TensorData::U32Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 4,
+            TensorData::U16Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 2,
         }
     }
 
@@ -405,10 +408,14 @@ impl TensorData<'_> {
                     TensorData::U32(d).write_to(w)?;
                 }
             }
-            TensorData::RunIndex(o) => {
-                for (i, run) in o.windows(2).enumerate() {
-                    let bytes = (i as i32).to_le_bytes().repeat((run[1] - run[0]) as usize);
-                    w.write_all(&bytes)?;
+            TensorData::U16Parts(parts) => {
+                for d in parts {
+                    if cfg!(target_endian = "little") {
+                        w.write_all(bytemuck::cast_slice(d))?;
+                    } else {
+                        let bytes: Vec<u8> = d.iter().flat_map(|v| v.to_le_bytes()).collect();
+                        w.write_all(&bytes)?;
+                    }
                 }
             }
         }
@@ -434,6 +441,7 @@ fn write_words<W: Write>(w: &mut W, words: &[u32]) -> std::io::Result<()> {
 pub struct SafetensorsWriter<'a> {
     tensors: Vec<(String, Vec<usize>, TensorData<'a>)>,
     metadata: BTreeMap<String, String>,
+    durability: Durability,
 }
 
 impl<'a> SafetensorsWriter<'a> {
@@ -457,6 +465,11 @@ impl<'a> SafetensorsWriter<'a> {
     /// Sets a `__metadata__` entry.
     pub fn metadata(&mut self, key: &str, value: String) {
         self.metadata.insert(key.to_string(), value);
+    }
+
+    /// How durable the write is to be ([`Durability::Synced`] unless set).
+    pub fn durability(&mut self, d: Durability) {
+        self.durability = d;
     }
 
     /// Writes the file atomically. Tensors are laid out in name order, as the reference does.
@@ -488,7 +501,7 @@ impl<'a> SafetensorsWriter<'a> {
         while !header.len().is_multiple_of(8) {
             header.push(b' ');
         }
-        write_atomic(path, |w| {
+        write_atomic_with(path, self.durability, |w| {
             w.write_all(&(header.len() as u64).to_le_bytes())?;
             w.write_all(&header)?;
             for (_, _, data) in &self.tensors {
@@ -510,12 +523,12 @@ mod tests {
         let a = [1.5f32, -2.0, 3.25, 0.0, 7.0, 8.0];
         let b = [1i32, -5];
         let c = [0u8, 1, 1];
-        let offsets = [0u32, 2, 2, 5];
+        let (d0, d1) = ([0u16, 65535], [7u16, 2, 9]);
         let mut w = SafetensorsWriter::new();
         w.add("a", &[2, 3], TensorData::F32(&a));
         w.add("b", &[2], TensorData::I32(&b));
         w.add("c", &[3], TensorData::U8(&c));
-        w.add("runs", &[5], TensorData::RunIndex(&offsets));
+        w.add("d", &[5], TensorData::U16Parts(vec![&d0, &d1]));
         w.metadata("views", "[]".into());
         w.write(&p).unwrap();
         let mut f = SafetensorsFile::open(&p).unwrap();
@@ -523,7 +536,7 @@ mod tests {
         assert_eq!(f.read_f32("a").unwrap(), (vec![2, 3], a.to_vec()));
         assert_eq!(f.read_i64("b").unwrap(), (vec![2], vec![1, -5]));
         assert_eq!(f.read_i64("c").unwrap().1, vec![0, 1, 1]);
-        assert_eq!(f.read_i64("runs").unwrap().1, vec![0, 0, 2, 2, 2]);
+        assert_eq!(f.read_i64("d").unwrap().1, vec![0, 65535, 7, 2, 9]);
         let err = f
             .read_f32_shaped("a", &[Some(3), None])
             .unwrap_err()
