@@ -48,6 +48,18 @@ pub struct ConsensusBench {
     /// which makes voxels larger and fewer).
     #[arg(long, default_value_t = 0.0)]
     pub depth_noise: f64,
+    /// Report whole processes only: each run's wall time from the spawn of `geoid consensus`
+    /// to its exit (reading the inputs, writing the consensus file and its JSON included), the
+    /// median, fastest and slowest of --runs, and the peak memory - the figures a user sees.
+    #[arg(long)]
+    pub end_to_end: bool,
+    /// Time these inputs instead of synthetic scenes (with --predictions; --views is then
+    /// ignored).
+    #[arg(long, value_name = "FILE|DIR", requires = "predictions")]
+    pub geometry: Option<PathBuf>,
+    /// Predictions that go with --geometry.
+    #[arg(long, value_name = "FILE|DIR", requires = "geometry")]
+    pub predictions: Option<PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -96,15 +108,30 @@ pub fn consensus(a: ConsensusBench) -> Result<()> {
         ),
     };
     let mut rows = Vec::new();
-    let pb = bar((a.views.len() * a.runs) as u64, "bench consensus");
-    for &v in &a.views {
+    let given = a.geometry.clone().zip(a.predictions.clone());
+    let views = if given.is_some() {
+        vec![0]
+    } else {
+        a.views.clone()
+    };
+    let pb = bar((views.len() * a.runs) as u64, "bench consensus");
+    for &v in &views {
         let dir = workdir.join(format!("views_{v}"));
-        let config = SyntheticConfig {
-            views: v,
-            depth_noise: a.depth_noise,
-            ..Default::default()
+        let (geometry, predictions) = match &given {
+            Some(inputs) => {
+                std::fs::create_dir_all(&dir)?;
+                inputs.clone()
+            }
+            None => {
+                let config = SyntheticConfig {
+                    views: v,
+                    depth_noise: a.depth_noise,
+                    ..Default::default()
+                };
+                let [g, p, _] = super::synth::write_scene(&dir, &config, false, false)?;
+                (g, p)
+            }
         };
-        let [geometry, predictions, _] = super::synth::write_scene(&dir, &config, false, false)?;
         let out = dir.join("consensus.safetensors");
         let mut summaries: Vec<Summary> = Vec::new();
         let mut process_seconds = Vec::new();
@@ -132,7 +159,7 @@ pub fn consensus(a: ConsensusBench) -> Result<()> {
             |f: fn(&StageSeconds) -> f64| median(summaries.iter().map(|s| f(&s.seconds)).collect());
         let first = &summaries[0];
         rows.push(Row {
-            views: v,
+            views: first.views,
             runs: a.runs,
             points_in: first.points_in,
             points_kept: first.points_kept,
@@ -165,7 +192,11 @@ pub fn consensus(a: ConsensusBench) -> Result<()> {
     if remove {
         std::fs::remove_dir_all(&workdir).ok();
     }
-    let table = markdown(&rows);
+    let table = if a.end_to_end {
+        end_to_end_markdown(&rows)
+    } else {
+        markdown(&rows)
+    };
     print!("{table}");
     if let Some(p) = &a.markdown {
         geoid_core::io::atomic::write_bytes_atomic(p, table.as_bytes())?;
@@ -174,6 +205,34 @@ pub fn consensus(a: ConsensusBench) -> Result<()> {
         write_json(p, &rows)?;
     }
     Ok(())
+}
+
+/// The table of `--end-to-end`: whole processes only.
+fn end_to_end_markdown(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "| views | voxels | runs | **process s (median)** | fastest | slowest | peak RSS MB |\n\
+         |---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        let (lo, hi) = r
+            .all_process_seconds
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), &t| {
+                (lo.min(t), hi.max(t))
+            });
+        s += &format!(
+            "| {} | {} | {} | **{:.3}** | {:.3} | {:.3} | {} |\n",
+            r.views,
+            r.voxels,
+            r.runs,
+            r.median_process_seconds,
+            lo,
+            hi,
+            r.median_peak_rss_mb
+                .map_or("-".into(), |m| format!("{m:.0}")),
+        );
+    }
+    s
 }
 
 fn markdown(rows: &[Row]) -> String {
