@@ -492,9 +492,16 @@ fn eval_export_and_other_cases() -> Vec<Case> {
         case("consensus is a geometry file", nothing,
             &["eval", "--consensus", G, "--predictions", P], 1,
             &["D/geometry.safetensors: is not a consensus file", "make one with `geoid consensus`"]),
-        case("consensus target pixel NaN", |d| st_edit(d, "c.safetensors", |h, data| {
-            f32_edit(h, data, "albedo_target_pixel", |v| v[0] = f32::NAN);
-        }), &e(), 1, &["D/c.safetensors: is inconsistent: a albedo target of view `img_000` lies at pixel (NaN"]),
+        case("consensus target pixel off the grid", |d| st_edit(d, "c.safetensors", |h, data| {
+            // Integer pixels are stored as u16 (format 2), others as f32: either way, far out.
+            let name = "albedo_target_pixel";
+            if h[name]["dtype"] == "U16" {
+                let b = h[name]["data_offsets"][0].as_u64().unwrap() as usize;
+                data[b..b + 2].copy_from_slice(&60000u16.to_le_bytes());
+            } else {
+                f32_edit(h, data, name, |v| v[0] = f32::NAN);
+            }
+        }), &e(), 1, &["D/c.safetensors: is inconsistent: a albedo target of view `img_000` lies at pixel (", "off its grid or not a number"]),
         case("consensus of a future format", |d| st_edit(d, "c.safetensors", |h, _| {
             h["__metadata__"]["format"] = json!("geoid-consensus-9");
         }), &e(), 1, &["is not a consensus file"]),
