@@ -29,7 +29,8 @@ pub enum CoreCommand {
     /// any resolution are scored on the same correspondences, as long as their views carry the
     /// consensus file's names (or come in its order).
     Eval(commands::eval::Args),
-    /// Export geometry for other 3D tools (COLMAP text model with depth maps, PLY points).
+    /// Export geometry and the material maps on it for other 3D tools (COLMAP, PLY, MatSpray,
+    /// nerfstudio, glTF textures).
     #[command(subcommand)]
     Export(commands::export::Export),
     /// Write a synthetic scene (geometry, perturbed predictions, true maps) with known answers.

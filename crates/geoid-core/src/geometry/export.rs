@@ -1,5 +1,8 @@
-//! Exports of a [`Geometry`] that other 3-D tools open: a COLMAP text model (plus dense depth
-//! maps in COLMAP's `.bin` format) and a binary PLY point cloud.
+//! Exports of a [`Geometry`] that other 3-D tools open: a COLMAP model in both of COLMAP's
+//! formats (text and binary, plus dense depth maps in COLMAP's `.bin` format) and a binary PLY
+//! point cloud. The per-view material maps go out through [`materials`] (the folders the 3DGS
+//! material pipelines read), [`nerfstudio`] (`transforms.json`) and [`gltf`] (packed textures),
+//! all on the cameras written here.
 //!
 //! Conventions, chosen so that [`colmap::read`](super::colmap::read) reads an export back as
 //! the same cameras and depth maps:
@@ -48,6 +51,13 @@ use crate::grid::ViewGrid;
 use crate::io::atomic::write_atomic;
 use crate::map::{round_to_pixel, Map};
 
+mod colmap_bin;
+pub mod gltf;
+pub mod materials;
+pub mod nerfstudio;
+#[cfg(test)]
+mod testing;
+
 /// Default cap on exported points.
 pub const MAX_POINTS: usize = 200_000;
 
@@ -90,7 +100,7 @@ impl Default for PointOptions<'_> {
 /// Options of [`write_ply`].
 pub type PlyExport<'a> = PointOptions<'a>;
 
-/// Options of [`write_colmap_text`].
+/// Options of [`write_colmap`].
 #[derive(Clone, Debug)]
 pub struct ColmapExport<'a> {
     /// The points of `points3D.txt`.
@@ -105,6 +115,9 @@ pub struct ColmapExport<'a> {
     /// Folder of the depth maps; default `<dir>/../stereo/depth_maps` (the parent of the model
     /// folder, as the CLI's reader defaults to).
     pub depth_dir: Option<PathBuf>,
+    /// Whether to write the binary model (`cameras.bin`, `images.bin`, `points3D.bin`) beside
+    /// the text one (default true): the 3DGS loaders try `.bin` first, people read `.txt`.
+    pub binary: bool,
 }
 
 impl Default for ColmapExport<'_> {
@@ -115,11 +128,12 @@ impl Default for ColmapExport<'_> {
             image_extension: ".png".into(),
             depth_maps: true,
             depth_dir: None,
+            binary: true,
         }
     }
 }
 
-/// What [`write_colmap_text`] wrote.
+/// What [`write_colmap`] wrote.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ColmapSummary {
     /// The model folder (`cameras.txt`, `images.txt`, `points3D.txt`).
@@ -138,19 +152,14 @@ pub struct ColmapSummary {
     pub depth_map_sizes: Vec<[usize; 2]>,
 }
 
-/// Writes a COLMAP text model of `g` into `dir` (`cameras.txt`, `images.txt`, `points3D.txt`)
-/// and, with `opts.depth_maps`, one `<image name>.geometric.bin` depth map per view (see the
-/// module docs for every convention). Each file is written atomically; nothing is written when
-/// the inputs are refused.
-pub fn write_colmap_text(dir: &Path, g: &Geometry, opts: &ColmapExport) -> Result<ColmapSummary> {
+/// Writes a COLMAP model of `g` into `dir` (`cameras.txt`, `images.txt`, `points3D.txt` and,
+/// with `opts.binary`, the same as `.bin`) and, with `opts.depth_maps`, one
+/// `<image name>.geometric.bin` depth map per view (see the module docs for every convention).
+/// Each file is written atomically; nothing is written when the inputs are refused.
+pub fn write_colmap(dir: &Path, g: &Geometry, opts: &ColmapExport) -> Result<ColmapSummary> {
     check_geometry(g)?;
     let names = image_names(g, opts)?;
-    let pinholes = g
-        .cameras
-        .iter()
-        .zip(&g.views)
-        .map(|(c, v)| colmap_camera(c, v))
-        .collect::<Result<Vec<_>>>()?;
+    let pinholes = pinholes(g)?;
     let points = select_points(g, &opts.points)?;
     let depth = if opts.depth_maps {
         let dir = opts.depth_dir.clone().unwrap_or_else(|| {
@@ -249,6 +258,10 @@ pub fn write_colmap_text(dir: &Path, g: &Geometry, opts: &ColmapExport) -> Resul
         Ok(())
     })?;
 
+    if opts.binary {
+        colmap_bin::write(dir, g, &pinholes, &names, &points)?;
+    }
+
     let mut sizes = Vec::new();
     let depth_dir = match depth {
         None => None,
@@ -340,6 +353,15 @@ struct Pinhole {
     /// `qw, qx, qy, qz` of `cam_from_world`.
     q: [f64; 4],
     t: [f64; 3],
+}
+
+/// Every view's camera in COLMAP's terms, or the first that COLMAP cannot represent.
+fn pinholes(g: &Geometry) -> Result<Vec<Pinhole>> {
+    g.cameras
+        .iter()
+        .zip(&g.views)
+        .map(|(c, v)| colmap_camera(c, v))
+        .collect()
 }
 
 /// Converts one camera (see the module docs), refusing what COLMAP cannot represent.
@@ -716,7 +738,7 @@ mod tests {
         let g = tiny();
         let dir = tempfile::tempdir().unwrap();
         let model = dir.path().join("sparse");
-        let sum = write_colmap_text(&model, &g, &ColmapExport::default()).unwrap();
+        let sum = write_colmap(&model, &g, &ColmapExport::default()).unwrap();
         let depth_dir = dir.path().join("stereo").join("depth_maps");
         assert_eq!(sum.depth_dir.as_deref(), Some(depth_dir.as_path()));
         assert_eq!(sum.images, 3);
@@ -781,7 +803,7 @@ mod tests {
         let g = Geometry::from_depth(vec![view], w, h, depth, None, vec![identity(k)]);
         let dir = tempfile::tempdir().unwrap();
         let model = dir.path().join("m");
-        let sum = write_colmap_text(&model, &g, &ColmapExport::default()).unwrap();
+        let sum = write_colmap(&model, &g, &ColmapExport::default()).unwrap();
         assert_eq!(sum.depth_map_sizes, vec![[20, 15]]);
 
         // fx = 50 / 0.5 = 100, fy = 40 / 0.5 = 80; cx = (9.75 + 0.5 - 0) / 0.5 = 20.5,
@@ -1024,9 +1046,7 @@ mod tests {
 
         let mut g = tiny();
         g.cameras[1].extrinsic[0][3] = f64::NAN;
-        let err = write_colmap_text(&model, &g, &opts)
-            .unwrap_err()
-            .to_string();
+        let err = write_colmap(&model, &g, &opts).unwrap_err().to_string();
         assert!(
             err.contains("`img_001`") && err.contains("non-finite"),
             "{err}"
@@ -1040,16 +1060,12 @@ mod tests {
 
         let mut g = tiny();
         g.cameras[2].intrinsic[0][1] = 0.5;
-        let err = write_colmap_text(&model, &g, &opts)
-            .unwrap_err()
-            .to_string();
+        let err = write_colmap(&model, &g, &opts).unwrap_err().to_string();
         assert!(err.contains("`img_002`") && err.contains("skew"), "{err}");
 
         let mut g = tiny();
         g.cameras[0].extrinsic[0][0] *= 1.1;
-        let err = write_colmap_text(&model, &g, &opts)
-            .unwrap_err()
-            .to_string();
+        let err = write_colmap(&model, &g, &opts).unwrap_err().to_string();
         assert!(
             err.contains("`img_000`") && err.contains("not a rotation"),
             "{err}"
@@ -1061,7 +1077,7 @@ mod tests {
             image_names: Some(&names),
             ..ColmapExport::default()
         };
-        let err = write_colmap_text(&model, &g, &bad).unwrap_err().to_string();
+        let err = write_colmap(&model, &g, &bad).unwrap_err().to_string();
         assert!(
             err.contains("\"b c.png\"") && err.contains("whitespace"),
             "{err}"
@@ -1071,7 +1087,7 @@ mod tests {
             image_names: Some(&names),
             ..ColmapExport::default()
         };
-        let err = write_colmap_text(&model, &g, &bad).unwrap_err().to_string();
+        let err = write_colmap(&model, &g, &bad).unwrap_err().to_string();
         assert!(err.contains("\"../b.png\"") && err.contains(".."), "{err}");
 
         let empty = Geometry {
@@ -1084,9 +1100,7 @@ mod tests {
             depth_conf: vec![],
             cameras: vec![],
         };
-        let err = write_colmap_text(&model, &empty, &opts)
-            .unwrap_err()
-            .to_string();
+        let err = write_colmap(&model, &empty, &opts).unwrap_err().to_string();
         assert!(err.contains("empty"), "{err}");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 
@@ -1094,7 +1108,7 @@ mod tests {
         let file = dir.path().join("file.txt");
         std::fs::write(&file, b"x").unwrap();
         let under = file.join("sparse");
-        let err = write_colmap_text(&under, &g, &opts).unwrap_err();
+        let err = write_colmap(&under, &g, &opts).unwrap_err();
         assert!(matches!(err, Error::Io { .. }), "{err}");
         assert!(
             err.to_string().contains(&under.display().to_string()),
@@ -1123,7 +1137,7 @@ mod tests {
             },
             ..ColmapExport::default()
         };
-        let sum = write_colmap_text(dir.path(), &g, &opts).unwrap();
+        let sum = write_colmap(dir.path(), &g, &opts).unwrap();
         assert_eq!(sum.points, 10);
         assert!(depth_dir.join("x/img_000.jpg.geometric.bin").is_file());
         let back = colmap::read(dir.path(), &depth_dir).unwrap();
@@ -1138,7 +1152,7 @@ mod tests {
             depth_maps: false,
             ..ColmapExport::default()
         };
-        let sum = write_colmap_text(&other, &g, &opts).unwrap();
+        let sum = write_colmap(&other, &g, &opts).unwrap();
         assert!(sum.depth_dir.is_none() && sum.depth_map_sizes.is_empty());
         assert!(!dir.path().join("stereo").exists());
     }

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Exports the committed tabletop scene (true geometry, true maps) with `geoid export nerfstudio`
+# and loads it with nerfstudio's own dataparser (scripts/exports/check_nerfstudio.py).
+#
+# nerfstudio is installed without its dependencies (`pip install --no-deps nerfstudio viser`,
+# plus what its dataparser's imports need: viser.transforms, and tensorboard through its
+# writer utilities) into the CPU torch environment of scripts/torch-env.sh: its full
+# dependency set (gsplat, nerfacc, open3d, ...) wants CUDA builds and the dataparser needs none
+# of it. About a minute with the environment and the build cached (the first install adds
+# about 2 minutes).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+eval "$(bash scripts/torch-env.sh)"
+python -c 'import nerfstudio.data.dataparsers.nerfstudio_dataparser' 2>/dev/null || {
+  pip install -q --disable-pip-version-check --no-deps nerfstudio==1.1.5 viser==0.2.7
+  pip install -q --disable-pip-version-check jaxtyping rich tyro imageio opencv-python-headless \
+    pillow msgspec websockets tensorboard
+}
+env -u LIBTORCH_USE_PYTORCH cargo build -q -p geoid-cli --no-default-features
+out=$(mktemp -d)
+trap 'rm -rf "$out"' EXIT
+scene=data/scenes/tabletop
+target/debug/geoid export nerfstudio --geometry "$scene" --predictions "$scene/gt" \
+  --images "$scene/images" --out "$out/ns"
+python scripts/exports/check_nerfstudio.py "$out/ns" "$scene"
