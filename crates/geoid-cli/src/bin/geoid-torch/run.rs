@@ -60,6 +60,10 @@ pub struct Args {
     pub guide: GuideArgs,
     #[command(flatten)]
     pub consensus: Settings,
+    /// True maps (a predictions folder or file, e.g. a rendered scene's gt/): the report shows
+    /// them beside the unguided and guided maps, with per-view error maps.
+    #[arg(long, value_name = "DIR|FILE")]
+    pub gt: Option<PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -220,6 +224,7 @@ fn lock_output(out: &Path) -> Result<std::fs::File> {
 pub fn run(a: Args) -> Result<()> {
     let mut inputs = vec![a.images.as_path()];
     inputs.extend(a.geometry.as_deref());
+    inputs.extend(a.gt.as_deref());
     check_output(&a.out, &inputs)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let _lock = lock_output(&a.out)?;
@@ -440,7 +445,7 @@ pub fn run(a: Args) -> Result<()> {
         skipped: stages.skipped,
     };
     write_json(&a.out.join("summary.json"), &summary)?;
-    let table: Vec<geoid_cli::report::Row> = summary
+    let table: Vec<geoid_cli::report::TableRow> = summary
         .consistency
         .iter()
         .map(|(m, r)| (m.clone(), r.unguided_mad, r.guided_mad, r.change_percent))
@@ -462,7 +467,16 @@ pub fn run(a: Args) -> Result<()> {
         .iter()
         .filter_map(|v| images.iter().find(|i| i.name == v.name).cloned())
         .collect();
-    geoid_cli::report::write(&a.out, &by_name, &unguided, &guided, &table, &settings)?;
+    let truth = match &a.gt {
+        Some(path) => Some(read_predictions(path)?.matched_to(&c.views, path)?),
+        None => None,
+    };
+    let passes = geoid_cli::report::Passes {
+        unguided: &unguided,
+        guided: &guided,
+        truth: truth.as_ref(),
+    };
+    geoid_cli::report::write(&a.out, &by_name, &passes, &table, &settings)?;
     eprintln!(
         "outputs in {}: guided/, unguided/, consensus.safetensors, summary.json, report.html",
         a.out.display()
