@@ -33,9 +33,9 @@ pub enum Export {
     Ply(Args),
     /// A 3DGS material scene as MatSpray / Relightable 3DGS read it: OUT/images/ (the photos),
     /// OUT/sparse/0/ (COLMAP model, .bin and .txt), OUT/stereo/depth_maps/, and
-    /// OUT/<split>/<predictor>_baseColor/<image>_basecolor.png (8-bit sRGB),
-    /// .._roughness/<image>_roughness.png and .._metallic/<image>_metallic.png (8-bit linear),
-    /// every map resampled onto its photo. Train MatSpray with --base_color_folder
+    /// OUT/SPLIT/PREDICTOR_baseColor/IMAGE_basecolor.png (8-bit sRGB),
+    /// .._roughness/IMAGE_roughness.png and .._metallic/IMAGE_metallic.png (8-bit linear),
+    /// every map resampled onto its photo (IMAGE: the photo's file name up to its first dot). Train MatSpray with --base_color_folder
     /// train/geoid_baseColor --roughness_folder train/geoid_roughness --metallic_folder
     /// train/geoid_metallic.
     Matspray(MatsprayArgs),
@@ -45,8 +45,8 @@ pub enum Export {
     /// non-standard per-frame keys albedo_file_path, roughness_file_path, metallic_file_path.
     /// `ns-train splatfacto --data OUT` reads it.
     Nerfstudio(NerfstudioArgs),
-    /// glTF 2.0 metallic-roughness textures per view: OUT/<view>_baseColor.png (sRGB) and
-    /// OUT/<view>_orm.png (R occlusion = 1, G roughness, B metallic; linear), on the photo's
+    /// glTF 2.0 metallic-roughness textures per view: OUT/VIEW_baseColor.png (sRGB) and
+    /// OUT/VIEW_orm.png (R occlusion = 1, G roughness, B metallic; linear), on the photo's
     /// pixels. Needs only predictions (their grid maps say where each photo lies).
     Gltf(GltfArgs),
 }
@@ -136,7 +136,7 @@ pub struct MatsprayArgs {
     /// The split folder the maps go under.
     #[arg(long, default_value = "train")]
     pub split: String,
-    /// The predictor name in the folder names (<predictor>_baseColor, ...).
+    /// The predictor name in the folder names (PREDICTOR_baseColor, ...).
     #[arg(long, default_value = "geoid")]
     pub predictor: String,
 }
