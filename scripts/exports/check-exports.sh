@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Exports the committed tabletop scene (true geometry, true maps) with `geoid export nerfstudio`
-# and loads it with nerfstudio's own dataparser (scripts/exports/check_nerfstudio.py).
+# and `geoid export matspray`, and reads them back with nerfstudio's own code: its dataparser
+# (scripts/exports/check_nerfstudio.py) and its copy of COLMAP's model reader, both formats
+# (scripts/exports/check_colmap.py).
 #
 # nerfstudio is installed without its dependencies (`pip install --no-deps nerfstudio viser`,
 # plus what its dataparser's imports need: viser.transforms, and tensorboard through its
@@ -23,3 +25,6 @@ scene=data/scenes/tabletop
 target/debug/geoid export nerfstudio --geometry "$scene" --predictions "$scene/gt" \
   --images "$scene/images" --out "$out/ns"
 python scripts/exports/check_nerfstudio.py "$out/ns" "$scene"
+target/debug/geoid export matspray --geometry "$scene" --predictions "$scene/gt" \
+  --images "$scene/images" --out "$out/ms"
+python scripts/exports/check_colmap.py "$out/ms" "$scene"
