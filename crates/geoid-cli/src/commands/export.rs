@@ -43,7 +43,8 @@ pub enum Export {
     /// cx, cy, w, h), OUT/images/, OUT/depth/ (16-bit PNG, millimetres), OUT/sparse_pc.ply, and
     /// the maps in OUT/albedo/ (sRGB), OUT/roughness/, OUT/metallic/ (linear) named by the
     /// non-standard per-frame keys albedo_file_path, roughness_file_path, metallic_file_path.
-    /// `ns-train splatfacto --data OUT` reads it.
+    /// nerfstudio's default dataparser (nerfstudio-data, as `ns-train splatfacto --data OUT` uses)
+    /// loads it.
     Nerfstudio(NerfstudioArgs),
     /// glTF 2.0 metallic-roughness textures per view: OUT/VIEW_baseColor.png (sRGB) and
     /// OUT/VIEW_orm.png (R occlusion = 1, G roughness, B metallic; linear), on the photo's
