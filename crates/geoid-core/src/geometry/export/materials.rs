@@ -12,8 +12,9 @@
 //! built on Relightable 3DGS) reads them. Read in `cgtuebingen/MatSpray`,
 //! `utils/training/intersection_tracing.py` (`_load_modality_images`): the folders are given by
 //! `--base_color_folder`, `--roughness_folder` and `--metallic_folder` relative to the scene
-//! (its README and `BCaven/MatSpray`'s conversion script name them
-//! `train/<predictor>_baseColor`, `train/<predictor>_roughness`, `train/<predictor>_metallic`),
+//! (its `readme.md`, and `convert_cosmos_to_matspray.py` of the fork `BCaven/MatSpray`, name
+//! them `train/<predictor>_baseColor`, `train/<predictor>_roughness`,
+//! `train/<predictor>_metallic` and write 8-bit RGB `<stem>_basecolor.png` etc. into them),
 //! and the file of image `<name>.<ext>` is `<name>_basecolor.png`, `<name>_roughness.png`,
 //! `<name>_metallic.png`, where `<name>` is the image file name up to its FIRST dot
 //! (`scene/dataset_readers.py`: `basename.split(".")[0]`). `utils/graphics_utils.py`
