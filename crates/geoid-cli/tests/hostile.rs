@@ -60,6 +60,11 @@ fn base() -> &'static Path {
             &format!("{d}/ws/sparse"),
             "-q",
         ]);
+        // The export writes the binary model too, which the reader prefers; the text cases
+        // below edit the text one.
+        for f in ["cameras.bin", "images.bin", "points3D.bin"] {
+            std::fs::remove_file(dir.path().join("ws/sparse").join(f)).unwrap();
+        }
         dir
     })
     .path()
