@@ -36,3 +36,15 @@ pub fn depth_map() -> Vec<u8> {
     }
     b
 }
+
+/// Reads a COLMAP model whose two files (`names`) are the halves of `data`, with a valid depth
+/// map for an image named `a.png`.
+pub fn read_colmap_model(data: &[u8], names: [&str; 2]) {
+    let dir = folder();
+    let (cameras, images) = halves(data);
+    file(dir.path(), &format!("sparse/{}", names[0]), cameras);
+    file(dir.path(), &format!("sparse/{}", names[1]), images);
+    file(dir.path(), "depth/a.png.geometric.bin", &depth_map());
+    let _ =
+        geoid_core::geometry::colmap::read(&dir.path().join("sparse"), &dir.path().join("depth"));
+}

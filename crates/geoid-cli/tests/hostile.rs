@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-use common::{copy_dir, ok};
+use common::{copy_dir, crc32, ok};
 use serde_json::{json, Value};
 
 /// The scene every case starts from: 3 views at 32 x 24 (geometry and predictions), the
@@ -129,21 +129,6 @@ fn f32_edit(h: &Value, data: &mut [u8], name: &str, f: impl Fn(&mut [f32])) {
     for (c, x) in data[b..e].chunks_exact_mut(4).zip(v) {
         c.copy_from_slice(&x.to_le_bytes());
     }
-}
-
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut c = !0u32;
-    for &b in bytes {
-        c ^= u32::from(b);
-        for _ in 0..8 {
-            c = if c & 1 == 1 {
-                (c >> 1) ^ 0xedb8_8320
-            } else {
-                c >> 1
-            };
-        }
-    }
-    !c
 }
 
 /// A PNG that declares `w x h` gray pixels and holds a few hundred bytes: a decompression bomb

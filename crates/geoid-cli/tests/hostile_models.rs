@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{small_scene, tiny_model};
+use common::{crc32, small_scene, tiny_model};
 
 fn snapshot(dir: &Path, files: &mut BTreeMap<PathBuf, Vec<u8>>) {
     for e in std::fs::read_dir(dir).unwrap() {
@@ -57,21 +57,24 @@ fn refused(setup: impl Fn(&Path), args: &[&str], needles: &[&str]) {
     }
 }
 
-const PREDICT: [&str; 9] = [
-    "predict",
-    "--images",
-    "D/images",
-    "--out",
-    "D/p",
-    "--weights",
-    "MODEL",
-    "--steps",
-    "2",
-];
+/// `geoid predict` of the scene's photos into `out` with the model `weights`, then `extra`.
+fn predict(out: &'static str, weights: &'static str, extra: &[&'static str]) -> Vec<&'static str> {
+    let mut a = vec![
+        "predict",
+        "--images",
+        "D/images",
+        "--out",
+        out,
+        "--weights",
+        weights,
+    ];
+    a.extend_from_slice(extra);
+    a
+}
 
 /// `geoid predict` at a small resolution, or with `extra` (which may set its own).
 fn predict_with(extra: &[&'static str]) -> Vec<&'static str> {
-    let mut a = PREDICT.to_vec();
+    let mut a = predict("D/p", "MODEL", &["--steps", "2"]);
     if !extra.contains(&"--resolution") {
         a.extend_from_slice(&["--resolution", "32"]);
     }
@@ -85,17 +88,7 @@ fn absurd_settings_are_refused_before_any_allocation() {
         &["--resolution 100000: the processing grid's longer side must lie in 0 (the input size) to 4096"]);
     refused(
         |_| {},
-        &[
-            "predict",
-            "--images",
-            "D/images",
-            "--out",
-            "D/p",
-            "--weights",
-            "MODEL",
-            "--steps",
-            "0",
-        ],
+        &predict("D/p", "MODEL", &["--steps", "0"]),
         &["--steps 0: a pass needs at least one DDIM step"],
     );
     let run = [
@@ -147,15 +140,7 @@ fn hostile_photos_and_weights_are_refused_by_name() {
     );
     refused(
         |_| {},
-        &[
-            "predict",
-            "--images",
-            "D/images",
-            "--out",
-            "D/p",
-            "--weights",
-            "D/no-such-model",
-        ],
+        &predict("D/p", "D/no-such-model", &[]),
         &["D/no-such-model: no such folder"],
     );
     refused(
@@ -188,30 +173,7 @@ fn hostile_photos_and_weights_are_refused_by_name() {
     );
     refused(
         |_| {},
-        &[
-            "predict",
-            "--images",
-            "D/images",
-            "--out",
-            "D/images/p",
-            "--weights",
-            "MODEL",
-        ],
+        &predict("D/images/p", "MODEL", &[]),
         &["the output would overwrite an input"],
     );
-}
-
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut c = !0u32;
-    for &b in bytes {
-        c ^= u32::from(b);
-        for _ in 0..8 {
-            c = if c & 1 == 1 {
-                (c >> 1) ^ 0xedb8_8320
-            } else {
-                c >> 1
-            };
-        }
-    }
-    !c
 }

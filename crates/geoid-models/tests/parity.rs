@@ -17,7 +17,7 @@ mod common;
 
 use std::collections::HashMap;
 
-use common::{assert_range_ulps, fixture, max_abs, model_copy, U};
+use common::{assert_range_ulps, fixture, get, max_abs, model_copy, read_oracle, U};
 
 use geoid_models::device::Precision;
 use geoid_models::pipelines::marigold::{Marigold, MarigoldOptions};
@@ -32,15 +32,7 @@ const NET_ULPS: f64 = 512.0;
 const PIPELINE_ULPS: f64 = 1024.0;
 
 fn oracle() -> HashMap<String, Tensor> {
-    Tensor::read_safetensors(fixture().join("oracle.safetensors"))
-        .expect("oracle.safetensors")
-        .into_iter()
-        .collect()
-}
-
-fn get<'a>(o: &'a HashMap<String, Tensor>, name: &str) -> &'a Tensor {
-    o.get(name)
-        .unwrap_or_else(|| panic!("oracle has no {name}"))
+    read_oracle(&fixture().join("oracle.safetensors"))
 }
 
 /// Bound of alpha_bar(t) against the reference: |d alpha_bar(t)| <= 8 sqrt(t + 1) u

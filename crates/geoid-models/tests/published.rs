@@ -18,7 +18,7 @@ mod common;
 use std::collections::HashMap;
 use std::path::PathBuf;
 
-use common::{assert_range_ulps, copy_dir};
+use common::{assert_range_ulps, copy_dir, get, ids, read_oracle};
 
 use geoid_models::device::Precision;
 use geoid_models::pipelines::components;
@@ -39,18 +39,7 @@ fn folder() -> PathBuf {
 }
 
 fn oracle() -> HashMap<String, Tensor> {
-    Tensor::read_safetensors(folder().join("oracle.safetensors"))
-        .unwrap()
-        .into_iter()
-        .collect()
-}
-
-fn get<'a>(o: &'a HashMap<String, Tensor>, k: &str) -> &'a Tensor {
-    o.get(k).unwrap_or_else(|| panic!("oracle has no {k}"))
-}
-
-fn ids(t: &Tensor) -> Vec<i64> {
-    Vec::<i64>::try_from(t.flatten(0, -1)).unwrap()
+    read_oracle(&folder().join("oracle.safetensors"))
 }
 
 /// Token ids, text hidden states and one UNet call of the model in `dir` against the oracle.

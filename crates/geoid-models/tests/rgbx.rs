@@ -8,7 +8,7 @@ mod common;
 
 use std::collections::HashMap;
 
-use common::{assert_range_ulps, max_abs, model_copy_of, rgbx_fixture, U};
+use common::{assert_range_ulps, get, ids, max_abs, model_copy_of, read_oracle, rgbx_fixture, U};
 
 use geoid_models::device::Precision;
 use geoid_models::guidance::sampler::loss_and_grad;
@@ -31,18 +31,7 @@ const PASS_ULPS: f64 = 3700.0;
 const GRAD_ULPS: f64 = 2.0 * NET_ULPS;
 
 fn oracle() -> HashMap<String, Tensor> {
-    Tensor::read_safetensors(rgbx_fixture().join("oracle.safetensors"))
-        .unwrap()
-        .into_iter()
-        .collect()
-}
-
-fn get<'a>(o: &'a HashMap<String, Tensor>, k: &str) -> &'a Tensor {
-    o.get(k).unwrap_or_else(|| panic!("oracle has no {k}"))
-}
-
-fn ids(t: &Tensor) -> Vec<i64> {
-    Vec::<i64>::try_from(t.flatten(0, -1)).unwrap()
+    read_oracle(&rgbx_fixture().join("oracle.safetensors"))
 }
 
 #[test]

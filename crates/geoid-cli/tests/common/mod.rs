@@ -110,3 +110,19 @@ pub fn tabletop_subset(dir: &Path, n: usize) -> PathBuf {
     }
     out
 }
+
+/// CRC-32 (IEEE), for hand-made PNG chunks.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in bytes {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 == 1 {
+                (c >> 1) ^ 0xedb8_8320
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}

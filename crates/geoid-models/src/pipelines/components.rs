@@ -61,6 +61,22 @@ pub fn needed_files(components: &[(&str, &str, &str)], variant: Option<&str>) ->
     }
 }
 
+/// The files of a Stable Diffusion 2 style pipeline folder (UNet, VAE, CLIP text encoder and
+/// tokenizer, scheduler), as Marigold and RGB<->X ship them.
+pub fn sd_pipeline_files(variant: Option<&str>) -> ModelFiles {
+    let mut files = needed_files(
+        &[
+            ("unet", "config.json", DIFFUSERS_WEIGHTS),
+            ("vae", "config.json", DIFFUSERS_WEIGHTS),
+            ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
+            ("scheduler", "scheduler_config.json", ""),
+        ],
+        variant,
+    );
+    add_tokenizer_files(&mut files);
+    files
+}
+
 /// The CLIP tokenizer's files: the vocabulary and the merges, or the single `tokenizer.json`
 /// that holds both; its config and special-tokens map, which set the padding token, when the
 /// repository has them.

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use tch::{Device, Kind, Tensor};
 
-use super::components::{self, Loaded, DIFFUSERS_WEIGHTS, TRANSFORMERS_WEIGHTS};
+use super::components::{self, Loaded};
 use super::image_ops::{
     check_images, processing_size, resize_bilinear, srgb_to_linear, to_network_input, unpad,
 };
@@ -98,17 +98,7 @@ pub struct Marigold {
 
 /// The files a Marigold pipeline folder must have.
 pub fn needed_files(variant: Option<&str>) -> ModelFiles {
-    let mut files = components::needed_files(
-        &[
-            ("unet", "config.json", DIFFUSERS_WEIGHTS),
-            ("vae", "config.json", DIFFUSERS_WEIGHTS),
-            ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
-            ("scheduler", "scheduler_config.json", ""),
-        ],
-        variant,
-    );
-    components::add_tokenizer_files(&mut files);
-    files
+    components::sd_pipeline_files(variant)
 }
 
 impl Marigold {

@@ -9,7 +9,7 @@ use geoid_core::predictions::Modality;
 use serde::Deserialize;
 use tch::{Device, Kind, Tensor};
 
-use super::components::{self, Loaded, DIFFUSERS_WEIGHTS, TRANSFORMERS_WEIGHTS};
+use super::components::{self, Loaded};
 use super::image_ops::{check_images, resize_antialias};
 use super::marigold::ProcessingGrid;
 use super::text_cache::prompt_embeddings;
@@ -165,16 +165,7 @@ pub struct RgbX {
 
 /// The files an RGB<->X folder must have.
 pub fn needed_files(variant: Option<&str>) -> ModelFiles {
-    let mut files = components::needed_files(
-        &[
-            ("unet", "config.json", DIFFUSERS_WEIGHTS),
-            ("vae", "config.json", DIFFUSERS_WEIGHTS),
-            ("text_encoder", "config.json", TRANSFORMERS_WEIGHTS),
-            ("scheduler", "scheduler_config.json", ""),
-        ],
-        variant,
-    );
-    components::add_tokenizer_files(&mut files);
+    let mut files = components::sd_pipeline_files(variant);
     // Its padding token ("!", not CLIP's default) is in the tokenizer's settings: one of the
     // two files must be there, and both are fetched.
     let settings: Vec<String> = SETTINGS_FILES

@@ -86,3 +86,25 @@ pub fn assert_range_ulps(name: &str, got: &tch::Tensor, want: &tch::Tensor, boun
         "{name}: {e:.1} u of the range, over the bound of {bound} u"
     );
 }
+
+/// The tensors of an oracle file (`oracle.safetensors` of a fixture), by name.
+pub fn read_oracle(path: &Path) -> std::collections::HashMap<String, tch::Tensor> {
+    tch::Tensor::read_safetensors(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .into_iter()
+        .collect()
+}
+
+/// The oracle tensor `name`.
+pub fn get<'a>(
+    o: &'a std::collections::HashMap<String, tch::Tensor>,
+    name: &str,
+) -> &'a tch::Tensor {
+    o.get(name)
+        .unwrap_or_else(|| panic!("oracle has no {name}"))
+}
+
+/// Token ids stored as a tensor.
+pub fn ids(t: &tch::Tensor) -> Vec<i64> {
+    Vec::<i64>::try_from(t.flatten(0, -1)).unwrap()
+}
