@@ -82,8 +82,9 @@ fn run_writes_everything_and_a_rerun_skips_every_stage() {
         "summary.json",
         "manifest.json",
         "report.html",
-        "report/img_000_photo.png",
-        "report/img_003_guided_roughness.png",
+        "report/view0_photo.png",
+        // Rows: 0 unguided, 1 guided (then truth and errors with --gt).
+        "report/view3_row1_roughness.png",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
@@ -100,7 +101,7 @@ fn run_writes_everything_and_a_rerun_skips_every_stage() {
     assert!(skipped(&out).is_empty());
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(
-        html.contains("report/img_002_unguided_albedo.png") && html.contains("<td>albedo</td>"),
+        html.contains("report/view2_row0_albedo.png") && html.contains("<td>albedo</td>"),
         "{html}"
     );
 
