@@ -30,15 +30,20 @@ fn permute_predictions(p: &Predictions, order: &[usize]) -> Predictions {
     }
 }
 
-#[test]
-fn synthetic_scene_gives_plausible_consensus() {
-    let scene = small(6);
-    let c = consensus::run(
+/// The consensus of `scene` at the paper's default settings.
+fn default_consensus(scene: &SyntheticScene) -> consensus::Consensus {
+    consensus::run(
         scene.geometry.clone(),
         &scene.predictions,
         &ConsensusConfig::default(),
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn synthetic_scene_gives_plausible_consensus() {
+    let scene = small(6);
+    let c = default_consensus(&scene);
     let s = &c.summary;
     assert_eq!(s.points_in, 6 * 98 * 70);
     assert!(s.points_kept > 0 && s.voxels > 100, "{s:?}");
@@ -100,12 +105,7 @@ fn view_permutation_gives_identical_consensus() {
 #[test]
 fn consensus_file_round_trips_with_summary() {
     let scene = small(4);
-    let c = consensus::run(
-        scene.geometry.clone(),
-        &scene.predictions,
-        &ConsensusConfig::default(),
-    )
-    .unwrap();
+    let c = default_consensus(&scene);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("c.safetensors");
     file::write(&path, &c).unwrap();
@@ -121,12 +121,7 @@ fn consensus_file_round_trips_with_summary() {
 #[test]
 fn consensus_files_with_targets_off_the_grid_or_not_numbers_are_refused() {
     let scene = small(4);
-    let c = consensus::run(
-        scene.geometry.clone(),
-        &scene.predictions,
-        &ConsensusConfig::default(),
-    )
-    .unwrap();
+    let c = default_consensus(&scene);
     assert!(!c.targets[0].views[1].pixel.is_empty());
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("c.safetensors");
@@ -184,12 +179,7 @@ fn no_overlap_gives_an_empty_valid_file() {
     for v in &mut scene.geometry.world_points[n * 3..] {
         *v += 1000.0;
     }
-    let c = consensus::run(
-        scene.geometry.clone(),
-        &scene.predictions,
-        &ConsensusConfig::default(),
-    )
-    .unwrap();
+    let c = default_consensus(&scene);
     assert_eq!(c.len(), 0);
     assert!(c.summary.voxels_dropped_sparse > 0);
     let dir = tempfile::tempdir().unwrap();
@@ -214,12 +204,7 @@ fn non_finite_points_are_dropped_and_counted() {
         &ConsensusConfig::default(),
     )
     .unwrap();
-    let c = consensus::run(
-        scene.geometry.clone(),
-        &scene.predictions,
-        &ConsensusConfig::default(),
-    )
-    .unwrap();
+    let c = default_consensus(&scene);
     assert_eq!(
         c.summary.points_nonfinite,
         base.summary.points_nonfinite + 3
@@ -405,12 +390,7 @@ fn cropped_prediction_grids_and_holes_are_not_read_as_values() {
         }
     }
     // Fewer targets than with the whole maps, but some.
-    let full = consensus::run(
-        scene.geometry.clone(),
-        &scene.predictions,
-        &ConsensusConfig::default(),
-    )
-    .unwrap();
+    let full = default_consensus(&scene);
     let (a, b) = (
         c.targets_of(Modality::Albedo).unwrap().total(),
         full.targets_of(Modality::Albedo).unwrap().total(),
