@@ -37,6 +37,6 @@ rm -rf target/wheels
 "$build_venv/bin/maturin" build --release -m crates/geoid-py/Cargo.toml -o target/wheels -i "$py"
 test_venv=$(mktemp -d)/venv
 "$py" -m venv "$test_venv"
-"$test_venv/bin/pip" install -q --disable-pip-version-check target/wheels/geoid-*.whl pytest
+"$test_venv/bin/pip" install -q --disable-pip-version-check target/wheels/geoid-*.whl pytest mypy
 (cd crates/geoid-py/tests && "$test_venv/bin/python" -m pytest -p no:cacheprovider -q .)
 rm -rf "$(dirname "$test_venv")"

@@ -33,7 +33,7 @@ fn images(dir: &Path) -> (PathBuf, Vec<f32>) {
             width: w,
             height: h,
             channels: 3,
-            data: px,
+            data: px.into(),
         };
         write_png(
             &out.join(format!("f{i}.png")),

@@ -31,7 +31,7 @@ fn renders(dir: &Path, scenes: usize, views: usize, size: usize) {
                 width: size,
                 height: size,
                 channels: 1,
-                data,
+                data: data.into(),
             };
             write_png(
                 &d.join(format!("{k}.png")),

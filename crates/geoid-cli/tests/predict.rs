@@ -78,7 +78,7 @@ fn albedo(out: &Path) -> Vec<Vec<f32>> {
     p.get(Modality::Albedo)
         .unwrap()
         .iter()
-        .map(|m| m.data.clone())
+        .map(|m| m.data.to_vec())
         .collect()
 }
 

@@ -5,6 +5,7 @@
 //! plus the file formats in [`io`], [`predictions`] and the per-view grid maps in [`grid`].
 #![deny(missing_docs)]
 
+pub mod buffer;
 pub mod camera;
 pub mod consensus;
 pub mod error;

@@ -1,6 +1,8 @@
 //! A dense per-view map (one modality of one view, or a ground-truth image) and the two ways of
 //! reading it at a non-integer pixel.
 
+use crate::buffer::Floats;
+
 /// A `width x height` grid of `channels` interleaved f32 values, row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Map {
@@ -11,7 +13,7 @@ pub struct Map {
     /// Values per pixel.
     pub channels: usize,
     /// `height * width * channels` values.
-    pub data: Vec<f32>,
+    pub data: Floats,
 }
 
 impl Map {
@@ -21,7 +23,7 @@ impl Map {
             width,
             height,
             channels,
-            data: vec![value; width * height * channels],
+            data: vec![value; width * height * channels].into(),
         }
     }
 
@@ -148,7 +150,7 @@ mod tests {
             width: 2,
             height: 2,
             channels: 1,
-            data: vec![0.0, 1.0, 2.0, 4.0],
+            data: vec![0.0, 1.0, 2.0, 4.0].into(),
         };
         let mut o = [0.0];
         m.bilinear(0.5, 0.5, &mut o);

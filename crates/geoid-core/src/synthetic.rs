@@ -11,6 +11,7 @@
 
 use rayon::prelude::*;
 
+use crate::buffer::Floats;
 use crate::camera::Camera;
 use crate::geometry::Geometry;
 use crate::grid::ViewGrid;
@@ -238,22 +239,25 @@ pub fn generate(cfg: &SyntheticConfig) -> SyntheticScene {
             (pts, conf, depth)
         })
         .collect();
-    let mut geometry = Geometry {
+    let mut world_points = Vec::with_capacity(cfg.views * w * h * 3);
+    let mut world_points_conf = Vec::with_capacity(cfg.views * w * h);
+    let mut depth = Vec::with_capacity(cfg.views * w * h);
+    for (p, c, d) in per_view {
+        world_points.extend(p);
+        world_points_conf.extend(c);
+        depth.extend(d);
+    }
+    let world_points_conf = Floats::from(world_points_conf);
+    let geometry = Geometry {
         views: (0..cfg.views).map(geo_grid).collect(),
         width: w,
         height: h,
-        world_points: Vec::with_capacity(cfg.views * w * h * 3),
-        world_points_conf: Vec::with_capacity(cfg.views * w * h),
-        depth: Vec::with_capacity(cfg.views * w * h),
-        depth_conf: Vec::new(),
+        world_points: world_points.into(),
+        depth_conf: world_points_conf.clone(),
+        world_points_conf,
+        depth: depth.into(),
         cameras: cameras.clone(),
     };
-    for (p, c, d) in per_view {
-        geometry.world_points.extend(p);
-        geometry.world_points_conf.extend(c);
-        geometry.depth.extend(d);
-    }
-    geometry.depth_conf = geometry.world_points_conf.clone();
 
     // True and perturbed maps on the prediction grid: the same cameras, rescaled intrinsics.
     let (pw, ph) = (cfg.pred_width, cfg.pred_height);

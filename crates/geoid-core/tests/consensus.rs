@@ -1,6 +1,6 @@
 //! Phase 2 end to end on the synthetic scene: invariances, bad input, the file round trip.
 
-use geoid_core::consensus::{self, file, ConsensusConfig};
+use geoid_core::consensus::{self, file, Consensus, ConsensusConfig, Summary};
 use geoid_core::evaluation::consistency::{consistency, VoxelSet};
 use geoid_core::geometry::Geometry;
 use geoid_core::predictions::{Modality, Predictions};
@@ -105,17 +105,40 @@ fn view_permutation_gives_identical_consensus() {
 #[test]
 fn consensus_file_round_trips_with_summary() {
     let scene = small(4);
-    let c = default_consensus(&scene);
+    let mut c = default_consensus(&scene);
+    c.summary.peak_rss_bytes = Some(123);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("c.safetensors");
     file::write(&path, &c).unwrap();
     file::write_summary(&path, &c.summary).unwrap();
     let back = file::read(&path).unwrap();
-    assert_eq!(back, c);
+    // All but the run's measurements, which only the JSON beside the file keeps.
+    assert!(c.summary.seconds.consensus > 0.0);
+    let counts = Summary {
+        seconds: Default::default(),
+        peak_rss_bytes: None,
+        ..c.summary.clone()
+    };
+    assert_eq!(
+        back,
+        Consensus {
+            summary: counts,
+            ..c.clone()
+        }
+    );
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("c.json")).unwrap()).unwrap();
     assert_eq!(json["voxels"].as_u64().unwrap() as usize, c.len());
     assert_eq!(json["points_in"].as_u64().unwrap(), 4 * 98 * 70);
+    assert_eq!(json["peak_rss_bytes"].as_u64(), Some(123));
+    assert!(json["seconds"]["consensus"].as_f64().unwrap() > 0.0);
+    // A second run writes the same bytes: the file depends on the inputs and settings only.
+    let again = dir.path().join("again.safetensors");
+    file::write(&again, &default_consensus(&scene)).unwrap();
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        std::fs::read(&again).unwrap()
+    );
 }
 
 #[test]
@@ -368,7 +391,7 @@ fn cropped_prediction_grids_and_holes_are_not_read_as_values() {
                 width: half,
                 height: h,
                 channels: c,
-                data,
+                data: data.into(),
             };
         }
     }

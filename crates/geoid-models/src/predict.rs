@@ -102,7 +102,7 @@ pub fn to_map(t: &Tensor) -> Result<Map> {
         width: s[2] as usize,
         height: s[1] as usize,
         channels: s[0] as usize,
-        data,
+        data: data.into(),
     })
 }
 
@@ -405,7 +405,7 @@ mod tests {
         let [albedo, rough, metal] = marigold_maps(&t).unwrap();
         assert_eq!((albedo.channels, rough.channels, metal.channels), (3, 1, 1));
         assert!((albedo.data[0] - 0.21404).abs() < 1e-4, "{:?}", albedo.data);
-        assert_eq!(rough.data, [1.0]);
+        assert_eq!(*rough.data, [1.0]);
         assert!((metal.data[0] - 0.25f32.powf(2.2)).abs() < 1e-7);
         assert!((metal.data[0] - 0.04736).abs() < 1e-4);
     }

@@ -2,14 +2,17 @@
 //! consensus, the guidance targets, the held-out consistency metric) on NumPy arrays. The
 //! Python package `geoid` wraps it with docstrings and type hints; see `python/geoid`.
 //!
-//! Arrays come in as float32 (anything else is refused by the argument's name) and are copied
-//! once into the core's buffers (one memcpy when C-contiguous, a walk in C order otherwise); the
-//! work runs with the GIL released. Errors are the CLI's messages as Python exceptions: `FileNotFoundError` /
+//! Arrays come in as float32 (anything else is refused by the argument's name). C-contiguous
+//! ones are lent to the core (`geoid_core::buffer::Floats`: the array is held and read in place),
+//! others copied once in C order; the work runs with the GIL released. Errors are the CLI's messages as Python exceptions: `FileNotFoundError` /
 //! `OSError` for files the system refused, `ValueError` for content and inputs.
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
+use std::sync::Arc;
+
+use geoid_core::buffer::{Floats, Lender};
 use geoid_core::camera::Camera;
 use geoid_core::consensus::{self, file as consensus_file, ConsensusConfig};
 use geoid_core::evaluation::consistency::{consistency, VoxelSet};
@@ -49,22 +52,64 @@ fn any_err(e: anyhow::Error) -> PyErr {
     }
 }
 
-/// The values of an array in C order with its shape: no copy when the array is C-contiguous.
+/// A float32 NumPy array lent to the core: the array object is held, so its memory lives as
+/// long as any geometry or map that reads it.
+struct NumpyLender {
+    _array: Py<PyArrayDyn<f32>>,
+    ptr: *const f32,
+    len: usize,
+}
+
+// SAFETY: the array's buffer is neither freed nor reallocated while `_array` holds a reference
+// (NumPy refuses to resize an array that other objects reference), and `ptr` is its aligned,
+// C-contiguous data. Writes to it from Python while geoid reads are the caller's to avoid, as
+// documented on the Python side (as for `torch.from_numpy`).
+unsafe impl Lender for NumpyLender {
+    fn values(&self) -> &[f32] {
+        // SAFETY: as above.
+        unsafe { std::slice::from_raw_parts(self.ptr, self.len) }
+    }
+}
+
+// SAFETY: `Py` is Send + Sync and the pointed-to memory is only read.
+unsafe impl Send for NumpyLender {}
+// SAFETY: as above.
+unsafe impl Sync for NumpyLender {}
+
+/// The values of an array in C order with its shape. `copy` as NumPy's: `None` lends the
+/// array's memory to the core when its layout allows (C-contiguous, aligned) and copies it
+/// otherwise, `True` always copies, `False` refuses an array that would need a copy.
 fn values(
     name: &str,
     a: &PyReadonlyArrayDyn<'_, f32>,
     dims: usize,
-) -> PyResult<(Vec<usize>, Vec<f32>)> {
+    copy: Option<bool>,
+) -> PyResult<(Vec<usize>, Floats)> {
     let shape = a.shape().to_vec();
     if shape.len() != dims {
         return Err(PyValueError::new_err(format!(
             "`{name}` has shape {shape:?}: expected {dims} dimensions"
         )));
     }
-    // as_slice also accepts Fortran order (its memory order): only C order is copied as is.
-    let data = match a.as_slice() {
-        Ok(s) if a.is_c_contiguous() => s.to_vec(),
-        _ => a.as_array().iter().copied().collect(),
+    // as_slice also accepts Fortran order (its memory order): only C order is lent as is.
+    let in_place = match a.as_slice() {
+        Ok(s) if a.is_c_contiguous() && s.as_ptr().is_aligned() => Some(s),
+        _ => None,
+    };
+    let data = match (in_place, copy) {
+        (Some(s), None | Some(false)) => Floats::lent(Arc::new(NumpyLender {
+            _array: a.as_unbound().clone_ref(a.py()),
+            ptr: s.as_ptr(),
+            len: s.len(),
+        })),
+        (Some(s), Some(true)) => Floats::from(s.to_vec()),
+        (None, Some(false)) => {
+            return Err(PyValueError::new_err(format!(
+                "`{name}` is not a C-contiguous, aligned array, so geoid would have to copy it: \
+                 pass copy=None, or np.ascontiguousarray({name})"
+            )))
+        }
+        (None, _) => a.as_array().iter().copied().collect(),
     };
     Ok((shape, data))
 }
@@ -142,7 +187,7 @@ pub struct Geometry {
 impl Geometry {
     /// Geometry from arrays (see the Python docstring).
     #[new]
-    #[pyo3(signature = (world_points, conf, depth, extrinsic, intrinsic, names=None, depth_conf=None, grids_json=None))]
+    #[pyo3(signature = (world_points, conf, depth, extrinsic, intrinsic, names=None, depth_conf=None, grids_json=None, copy=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -154,25 +199,26 @@ impl Geometry {
         names: Option<Vec<String>>,
         depth_conf: Option<PyReadonlyArrayDyn<'_, f32>>,
         grids_json: Option<&str>,
+        copy: Option<bool>,
     ) -> PyResult<Self> {
-        let (ps, points) = values("world_points", &world_points, 4)?;
+        let (ps, points) = values("world_points", &world_points, 4, copy)?;
         let (s, h, w) = (ps[0], ps[1], ps[2]);
         check_shape("world_points", &ps, &[s, h, w, 3])?;
-        let (cs, conf) = values("conf", &conf, 3)?;
+        let (cs, conf) = values("conf", &conf, 3, copy)?;
         check_shape("conf", &cs, &[s, h, w])?;
-        let (ds, depth) = values("depth", &depth, 3)?;
+        let (ds, depth) = values("depth", &depth, 3, copy)?;
         check_shape("depth", &ds, &[s, h, w])?;
-        let (es, ext) = values("extrinsic", &extrinsic, 3)?;
+        let (es, ext) = values("extrinsic", &extrinsic, 3, Some(true))?;
         check_shape("extrinsic", &es, &[s, 3, 4])?;
-        let (is, int) = values("intrinsic", &intrinsic, 3)?;
+        let (is, int) = values("intrinsic", &intrinsic, 3, Some(true))?;
         check_shape("intrinsic", &is, &[s, 3, 3])?;
         let depth_conf = match depth_conf {
             Some(dc) => {
-                let (dcs, dc) = values("depth_conf", &dc, 3)?;
+                let (dcs, dc) = values("depth_conf", &dc, 3, copy)?;
                 check_shape("depth_conf", &dcs, &[s, h, w])?;
                 dc
             }
-            None => vec![1.0; s * h * w],
+            None => vec![1.0; s * h * w].into(),
         };
         if s == 0 {
             return Err(PyValueError::new_err("geometry of zero views"));
@@ -208,8 +254,9 @@ impl Geometry {
             )));
         }
         py.detach(|| {
-            let inner =
-                geoid_cli::inputs::read_geometry(&path, depth_maps.as_deref()).map_err(any_err)?;
+            let inner = geoid_cli::inputs::read_geometry(&path, depth_maps.as_deref())
+                .map_err(any_err)?
+                .into_shared();
             Ok(Geometry { inner })
         })
     }
@@ -326,11 +373,12 @@ pub struct Predictions {
 impl Predictions {
     /// Predictions from `{modality: [S, h, w, C] float32}` (C = 3 for albedo, 1 otherwise).
     #[new]
-    #[pyo3(signature = (maps, names=None, grids_json=None))]
+    #[pyo3(signature = (maps, names=None, grids_json=None, copy=None))]
     fn new(
         maps: &Bound<'_, PyDict>,
         names: Option<Vec<String>>,
         grids_json: Option<&str>,
+        copy: Option<bool>,
     ) -> PyResult<Self> {
         let mut out: [Option<Vec<Map>>; 3] = [None, None, None];
         let mut views: Option<usize> = None;
@@ -343,7 +391,7 @@ impl Predictions {
                     "maps[{name:?}]: {e} (a float32 NumPy array is needed)"
                 ))
             })?;
-            let (shape, data) = values(&format!("maps[{name:?}]"), &arr, 4)?;
+            let (shape, data) = values(&format!("maps[{name:?}]"), &arr, 4, copy)?;
             let (s, h, w, c) = (shape[0], shape[1], shape[2], shape[3]);
             if c != m.channels() {
                 return Err(PyValueError::new_err(format!(
@@ -366,7 +414,7 @@ impl Predictions {
                         width: w,
                         height: h,
                         channels: c,
-                        data: data[i * per..(i + 1) * per].to_vec(),
+                        data: data.part(i * per..(i + 1) * per),
                     })
                     .collect(),
             );
@@ -389,7 +437,9 @@ impl Predictions {
     #[staticmethod]
     fn read(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         py.detach(|| {
-            let inner = geoid_cli::inputs::read_predictions(&path).map_err(any_err)?;
+            let inner = geoid_cli::inputs::read_predictions(&path)
+                .map_err(any_err)?
+                .into_shared();
             Ok(Predictions { inner })
         })
     }

@@ -21,18 +21,13 @@ def test_consensus_file_equals_the_clis(scene, tmp_path):
         "-q", "consensus", "--geometry", str(scene / "geometry.safetensors"),
         "--predictions", str(scene / "predictions.safetensors"), "--out", str(tmp_path / "cli.safetensors"),
     )
+    # Byte for byte: the file holds what was computed, the run's seconds and peak memory go to
+    # the JSON beside it.
+    assert (tmp_path / "py.safetensors").read_bytes() == (tmp_path / "cli.safetensors").read_bytes()
     a, ma = tensors_and_metadata(tmp_path / "py.safetensors")
-    b, mb = tensors_and_metadata(tmp_path / "cli.safetensors")
-    assert a.keys() == b.keys()
-    for k in a:
-        assert a[k] == b[k], k
-    # Identical metadata but the seconds of each stage (and the peak memory, which is the
-    # process's: the CLI's summary has it, the library's does not measure it).
-    for m in (ma, mb):
-        s = json.loads(m.pop("summary"))
-        s.pop("seconds"), s.pop("peak_rss_bytes", None)
-        m["summary"] = s
-    assert ma == mb
+    assert {"voxel_index", "albedo_consensus", "extrinsic"} <= a.keys()
+    assert json.loads(ma["summary"])["seconds"]["consensus"] == 0.0
+    assert json.loads((tmp_path / "cli.json").read_text())["seconds"]["consensus"] > 0.0
     assert len(c) == json.loads((tmp_path / "cli.json").read_text())["voxels"]
 
 
@@ -97,6 +92,69 @@ def test_non_contiguous_arrays_are_read_in_c_order(scene):
     assert not wp.flags.c_contiguous
     g2 = geoid.Geometry(wp, geo.conf, geo.depth, geo.extrinsic, geo.intrinsic)
     np.testing.assert_array_equal(g2.world_points, geo.world_points)
+
+
+def test_c_contiguous_arrays_are_used_in_place_and_copied_on_request(scene):
+    geo = geoid.Geometry.read(scene / "geometry.safetensors")
+    preds = geoid.Predictions.read(scene / "predictions.safetensors")
+    wp, albedo = geo.world_points, preds["albedo"]
+    lent = geoid.Geometry(wp, geo.conf, geo.depth, geo.extrinsic, geo.intrinsic, names=geo.names)
+    copied = geoid.Geometry(wp, geo.conf, geo.depth, geo.extrinsic, geo.intrinsic, names=geo.names, copy=True)
+    lent_maps = geoid.Predictions({"albedo": albedo}, names=preds.names)
+    before = geoid.consensus(lent, lent_maps, seed=1)
+    # The lent geometry and maps read the caller's memory; the copy does not.
+    old = float(wp[0, 0, 0, 0])
+    wp[0, 0, 0, 0] = 123.0
+    albedo[1, 2, 3, 0] = 0.75
+    assert lent.world_points[0, 0, 0, 0] == 123.0
+    assert copied.world_points[0, 0, 0, 0] == old
+    assert lent_maps["albedo"][1, 2, 3, 0] == 0.75
+    wp[0, 0, 0, 0] = old
+    # The core holds the arrays: dropping the caller's names keeps the memory alive.
+    del wp, albedo
+    import gc
+
+    gc.collect()
+    again = geoid.consensus(lent, geoid.Predictions({"albedo": preds["albedo"]}, names=preds.names), seed=1)
+    assert len(before) == len(again) > 100
+    np.testing.assert_array_equal(before.voxels()["albedo"], again.voxels()["albedo"])
+    fortran = np.asfortranarray(geo.depth)
+    with pytest.raises(ValueError, match=r"`depth` is not a C-contiguous.*np.ascontiguousarray\(depth\)"):
+        geoid.Geometry(geo.world_points, geo.conf, fortran, geo.extrinsic, geo.intrinsic, copy=False)
+    with pytest.raises(ValueError, match=r'`maps\["albedo"\]` is not a C-contiguous'):
+        geoid.Predictions({"albedo": preds["albedo"][:, ::2]}, copy=False)
+
+
+LENT_MEMORY = """
+import resource, sys
+import numpy as np
+import geoid
+
+s, h, w = 32, 512, 512
+wp = np.full((s, h, w, 3), 0.5, np.float32)
+conf = np.full((s, h, w), 2.0, np.float32)
+depth = np.full((s, h, w), 1.0, np.float32)
+ext = np.tile(np.eye(3, 4, dtype=np.float32), (s, 1, 1))
+k = np.array([[100, 0, w / 2], [0, 100, h / 2], [0, 0, 1]], np.float32)
+intr = np.tile(k, (s, 1, 1))
+peak = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+base = peak()
+g = geoid.Geometry(wp, conf, depth, ext, intr, depth_conf=conf, copy=None if sys.argv[1] == "none" else True)
+print(peak() - base)
+"""
+
+
+@pytest.mark.parametrize("copy,low,high", [("none", 0, 16e6), ("true", 190e6, 400e6)])
+def test_lending_saves_the_copy_of_the_geometry(copy, low, high):
+    """Peak memory of building a geometry from 201 MB of arrays (depth_conf passed as conf):
+    nothing beyond the arrays when they are lent (0.4 MB measured), one more copy of every
+    array when copied (201.7 MB measured)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", LENT_MEMORY, copy], capture_output=True, text=True, check=True)
+    grown = int(out.stdout.split()[-1])
+    assert low <= grown <= high, f"copy={copy}: peak grew by {grown / 1e6:.1f} MB"
 
 
 def test_settings_are_the_clis_and_change_the_result(scene):

@@ -149,7 +149,7 @@ fn write_photos(dir: &Path, truth: &Predictions) -> Result<()> {
             width: w,
             height: h,
             channels: 3,
-            data,
+            data: data.into(),
         };
         write_png(
             &dir.join(format!("{}.png", view.name)),

@@ -9,7 +9,8 @@ use std::path::Path;
 use crate::camera::Camera;
 use crate::consensus::visibility::VisibilityMaps;
 use crate::consensus::{
-    check_config, Consensus, ConsensusConfig, ModalityConsensus, Summary, TargetList, Targets,
+    check_config, Consensus, ConsensusConfig, ModalityConsensus, StageSeconds, Summary, TargetList,
+    Targets,
 };
 use crate::error::{Error, Result};
 use crate::io::atomic::Durability;
@@ -30,8 +31,8 @@ fn to_i32(v: &[u32]) -> Vec<i32> {
     v.iter().map(|&x| x as i32).collect()
 }
 
-/// Writes the consensus atomically (its summary goes into the metadata too; the JSON next to it
-/// is [`write_summary`]'s, so a caller can add what it measured after this write), without the
+/// Writes the consensus atomically (its summary's counts go into the metadata too; the JSON next
+/// to it is [`write_summary`]'s, so a caller can add what it measured after this write), without the
 /// flush to disk ([`Durability::Renamed`]): it is made again from the geometry and predictions
 /// in seconds, and a file cut short by a power loss is refused on reading.
 pub fn write(path: &Path, c: &Consensus) -> Result<()> {
@@ -131,9 +132,17 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
         "config",
         serde_json::to_string(&c.config).expect("config serialises"),
     );
+    // The run's measurements (seconds, peak memory) go to the JSON beside the file only, so the
+    // file is a function of its inputs and settings: the same bytes from the command, from
+    // Python, from a rerun or another machine's shard.
+    let counts = Summary {
+        seconds: StageSeconds::default(),
+        peak_rss_bytes: None,
+        ..c.summary.clone()
+    };
     out.metadata(
         "summary",
-        serde_json::to_string(&c.summary).expect("summary serialises"),
+        serde_json::to_string(&counts).expect("summary serialises"),
     );
     out.write(path)
 }
@@ -234,7 +243,7 @@ pub fn read(path: &Path) -> Result<Consensus> {
         grids,
         width: dshape[2],
         height: dshape[1],
-        depth,
+        depth: depth.into(),
         cameras: (0..s)
             .map(|i| {
                 Camera::from_f32(

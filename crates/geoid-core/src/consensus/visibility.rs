@@ -2,6 +2,7 @@
 //! on its original image, not in padding), in front of the camera, and its depth agrees with the
 //! view's depth map within a relative tolerance.
 
+use crate::buffer::Floats;
 use crate::camera::Camera;
 use crate::grid::ViewGrid;
 use crate::map::round_to_pixel;
@@ -159,7 +160,7 @@ pub struct VisibilityMaps {
     /// Depth grid rows.
     pub height: usize,
     /// `[S, H, W]` depth.
-    pub depth: Vec<f32>,
+    pub depth: Floats,
     /// Cameras, intrinsics on the depth grid.
     pub cameras: Vec<Camera>,
 }

@@ -415,7 +415,7 @@ mod tests {
             width: w,
             height: h,
             channels: c,
-            data,
+            data: data.into(),
         }
     }
 

@@ -767,7 +767,7 @@ mod tests {
         assert!(worst < 1e-4, "{worst}");
 
         // points3D.txt: the confident 35 % quantile cut, one line per point, grey, error 0.
-        let conf: Vec<f32> = g.world_points_conf.clone();
+        let conf: Vec<f32> = g.world_points_conf.to_vec();
         let thr = confidence::quantile(&[&conf], 0.35);
         let want = conf.iter().filter(|&&c| c >= thr).count();
         assert_eq!((sum.points, sum.points_confident), (want, want));
@@ -857,7 +857,7 @@ mod tests {
             width: 2,
             height: 2,
             channels: 3,
-            data: vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.0, 0.2, 0.2, 0.2],
+            data: vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.0, 0.2, 0.2, 0.2].into(),
         }];
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("points.ply");
@@ -936,10 +936,10 @@ mod tests {
             }],
             width: w,
             height: h,
-            world_points,
-            world_points_conf: conf.clone(),
-            depth: vec![1.0; w * h],
-            depth_conf: conf,
+            world_points: world_points.into(),
+            world_points_conf: conf.clone().into(),
+            depth: vec![1.0; w * h].into(),
+            depth_conf: conf.into(),
             cameras: vec![identity(k)],
         }
     }
@@ -1094,10 +1094,10 @@ mod tests {
             views: vec![],
             width: 0,
             height: 0,
-            world_points: vec![],
-            world_points_conf: vec![],
-            depth: vec![],
-            depth_conf: vec![],
+            world_points: vec![].into(),
+            world_points_conf: vec![].into(),
+            depth: vec![].into(),
+            depth_conf: vec![].into(),
             cameras: vec![],
         };
         let err = write_colmap(&model, &empty, &opts).unwrap_err().to_string();

@@ -47,10 +47,10 @@ pub fn read(path: &Path) -> Result<Geometry> {
         views: parsed.views,
         width: w,
         height: h,
-        world_points,
-        world_points_conf,
-        depth,
-        depth_conf,
+        world_points: world_points.into(),
+        world_points_conf: world_points_conf.into(),
+        depth: depth.into(),
+        depth_conf: depth_conf.into(),
         cameras,
     };
     g.validate()

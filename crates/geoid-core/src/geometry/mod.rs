@@ -9,6 +9,7 @@ pub mod file;
 pub mod npz;
 pub mod perturb;
 
+use crate::buffer::Floats;
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::grid::ViewGrid;
@@ -23,13 +24,13 @@ pub struct Geometry {
     /// Grid rows.
     pub height: usize,
     /// `[S, H, W, 3]` world points (world = first camera for VGGT).
-    pub world_points: Vec<f32>,
+    pub world_points: Floats,
     /// `[S, H, W]` point confidence (VGGT: `1 + exp(x)`, so >= 1).
-    pub world_points_conf: Vec<f32>,
+    pub world_points_conf: Floats,
     /// `[S, H, W]` depth along the optical axis.
-    pub depth: Vec<f32>,
+    pub depth: Floats,
     /// `[S, H, W]` depth confidence.
-    pub depth_conf: Vec<f32>,
+    pub depth_conf: Floats,
     /// One camera per view, intrinsics in pixels of the grid.
     pub cameras: Vec<Camera>,
 }
@@ -96,10 +97,10 @@ impl Geometry {
             views,
             width,
             height,
-            world_points,
-            world_points_conf: depth_conf.clone(),
-            depth,
-            depth_conf,
+            world_points: world_points.into(),
+            world_points_conf: depth_conf.clone().into(),
+            depth: depth.into(),
+            depth_conf: depth_conf.into(),
             cameras,
         }
     }
@@ -142,6 +143,17 @@ impl Geometry {
         Ok(())
     }
 
+    /// This geometry with clones that share its values (see [`Floats::into_shared`]).
+    pub fn into_shared(self) -> Geometry {
+        Geometry {
+            world_points: self.world_points.into_shared(),
+            world_points_conf: self.world_points_conf.into_shared(),
+            depth: self.depth.into_shared(),
+            depth_conf: self.depth_conf.into_shared(),
+            ..self
+        }
+    }
+
     /// The views at `indices`, in that order (used to draw `--views V` of a larger set).
     pub fn select(&self, indices: &[usize]) -> Geometry {
         let n = self.pixels_per_view();
@@ -155,10 +167,10 @@ impl Geometry {
             views: indices.iter().map(|&i| self.views[i].clone()).collect(),
             width: self.width,
             height: self.height,
-            world_points: pick(&self.world_points, 3),
-            world_points_conf: pick(&self.world_points_conf, 1),
-            depth: pick(&self.depth, 1),
-            depth_conf: pick(&self.depth_conf, 1),
+            world_points: pick(&self.world_points, 3).into(),
+            world_points_conf: pick(&self.world_points_conf, 1).into(),
+            depth: pick(&self.depth, 1).into(),
+            depth_conf: pick(&self.depth_conf, 1).into(),
             cameras: indices.iter().map(|&i| self.cameras[i]).collect(),
         }
     }

@@ -95,10 +95,10 @@ pub fn read(path: &Path) -> Result<Geometry> {
             views,
             width: w,
             height: h,
-            world_points: world_points.data,
-            world_points_conf: world_points_conf.data,
-            depth: depth.data,
-            depth_conf: depth_conf.data,
+            world_points: world_points.data.into(),
+            world_points_conf: world_points_conf.data.into(),
+            depth: depth.data.into(),
+            depth_conf: depth_conf.data.into(),
             cameras,
         }
     } else {

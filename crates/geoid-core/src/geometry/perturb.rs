@@ -76,7 +76,7 @@ impl Perturbation {
     pub fn apply(&self, g: &Geometry) -> Result<Geometry> {
         self.check()?;
         let n = g.pixels_per_view();
-        let mut depth = g.depth.clone();
+        let mut depth = g.depth.to_vec();
         let mut conf = vec![1.0f32; depth.len()];
         let mut cameras = Vec::with_capacity(g.num_views());
         for (s, view) in g.views.iter().enumerate() {

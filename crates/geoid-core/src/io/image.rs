@@ -213,7 +213,7 @@ fn read_png(path: &Path) -> Result<(Map, Option<Vec<f32>>)> {
             width: w,
             height: h,
             channels: keep,
-            data,
+            data: data.into(),
         },
         alpha,
     ))
@@ -512,7 +512,7 @@ fn read_exr(path: &Path) -> Result<Map> {
         width: w,
         height: h,
         channels: c,
-        data,
+        data: data.into(),
     })
 }
 
@@ -662,7 +662,7 @@ mod tests {
             width,
             height,
             channels,
-            data,
+            data: data.into(),
         }
     }
 
@@ -748,7 +748,7 @@ mod tests {
         );
         write_png(&p, &m, PngBits::Eight, false).unwrap();
         let back = read_image(&p).unwrap();
-        assert_eq!(back.data, vec![0.0, 1.0, 0.0, 1.0 / 255.0, 0.0]);
+        assert_eq!(back.data, vec![0.0, 1.0, 0.0, 1.0 / 255.0, 0.0].into());
         // sRGB: linear 0.214041 encodes to 0.5 -> level 127.5 -> 128 (nearest, half up).
         let m = map(1, 1, 1, vec![0.214_041_14]);
         write_png(&p, &m, PngBits::Eight, true).unwrap();
@@ -757,7 +757,7 @@ mod tests {
         // Linear 0.5 encodes to 0.735357 -> level 187.52 -> 188.
         let m = map(1, 1, 1, vec![0.5]);
         write_png(&p, &m, PngBits::Eight, true).unwrap();
-        assert_eq!(read_image(&p).unwrap().data, vec![188.0 / 255.0]);
+        assert_eq!(read_image(&p).unwrap().data, vec![188.0 / 255.0].into());
         // And decoding it gives back the linear value within one 8-bit step.
         assert!((srgb_to_linear(188.0 / 255.0) - 0.5).abs() < 0.005);
     }

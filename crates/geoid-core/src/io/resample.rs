@@ -92,7 +92,7 @@ pub fn resize_bicubic(map: &Map, width: usize, height: usize, clamp01: bool) -> 
         width,
         height,
         channels: c,
-        data,
+        data: data.into(),
     }
 }
 
@@ -137,7 +137,7 @@ mod tests {
             width: 8,
             height: 1,
             channels: 1,
-            data: vec![0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0],
+            data: vec![0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0].into(),
         };
         let up = resize_bicubic(&edge, 16, 1, false);
         assert!(

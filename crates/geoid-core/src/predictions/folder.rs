@@ -691,11 +691,14 @@ mod tests {
             width: 2,
             height: 1,
             channels: 3,
-            data: vec![0.25, 0.25, 0.25, 0.5, 0.5, 0.5],
+            data: vec![0.25, 0.25, 0.25, 0.5, 0.5, 0.5].into(),
         };
         write_exr(&v.join("roughness.exr"), &gray3).unwrap();
         let p = read(dir.path()).unwrap();
-        assert_eq!(p.get(Modality::Roughness).unwrap()[0].data, vec![0.25, 0.5]);
+        assert_eq!(
+            p.get(Modality::Roughness).unwrap()[0].data,
+            vec![0.25, 0.5].into()
+        );
 
         let mut rgb = gray3.clone();
         rgb.data[4] = 0.6;

@@ -70,6 +70,24 @@ impl Predictions {
         self.maps[m.index()].as_deref()
     }
 
+    /// These predictions with clones that share their maps' values (see
+    /// [`Floats::into_shared`](crate::buffer::Floats::into_shared)).
+    pub fn into_shared(self) -> Self {
+        Predictions {
+            maps: self.maps.map(|maps| {
+                maps.map(|v| {
+                    v.into_iter()
+                        .map(|m| Map {
+                            data: m.data.into_shared(),
+                            ..m
+                        })
+                        .collect()
+                })
+            }),
+            ..self
+        }
+    }
+
     /// The modalities present.
     pub fn modalities(&self) -> Vec<Modality> {
         Modality::ALL

@@ -109,7 +109,9 @@ pub fn preprocess(
                     width: nw,
                     height: target,
                     channels: 3,
-                    data: resized.data[y0 * nw * 3..(y0 + target) * nw * 3].to_vec(),
+                    data: resized.data[y0 * nw * 3..(y0 + target) * nw * 3]
+                        .to_vec()
+                        .into(),
                 }
             }
             Mode::Crop => resized,
@@ -312,10 +314,10 @@ impl VggtGeometry {
             views,
             width: w,
             height: h,
-            world_points: flat(&out.world_points)?,
-            world_points_conf: flat(&out.world_points_conf)?,
-            depth: flat(&out.depth)?,
-            depth_conf: flat(&out.depth_conf)?,
+            world_points: flat(&out.world_points)?.into(),
+            world_points_conf: flat(&out.world_points_conf)?.into(),
+            depth: flat(&out.depth)?.into(),
+            depth_conf: flat(&out.depth_conf)?.into(),
             cameras,
         };
         g.validate()?;

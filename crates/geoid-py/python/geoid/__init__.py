@@ -13,8 +13,13 @@ The engine-free core of geoid on NumPy arrays - no tensor engine, no libtorch:
 
 Settings and defaults are those of ``geoid consensus`` (the paper's). Errors carry the
 command line's messages: ``FileNotFoundError`` / ``OSError`` for files, ``ValueError`` for
-content and mismatched inputs. Arrays must be float32 (other dtypes are refused by name); they
-are copied once into the core (any memory order). The work runs with the GIL released.
+content and mismatched inputs. Arrays must be float32 (other dtypes are refused by name).
+
+C-contiguous arrays are used in place, not copied (``copy=None``, the default, as
+``torch.from_numpy`` shares memory): the geometry or predictions then read your array's memory
+for as long as they live, so don't write to it meanwhile. Other layouts are copied once in C
+order; ``copy=True`` always copies, ``copy=False`` refuses an array that would need a copy.
+Cameras (a few numbers per view) are always copied. The work runs with the GIL released.
 """
 
 from __future__ import annotations
@@ -83,9 +88,9 @@ def _grids_json(grids: Optional[Sequence[Mapping[str, float]]], names: Optional[
     grids = list(grids)
     if names is not None and len(names) != len(grids):
         raise ValueError(f"{len(names)} view names for {len(grids)} grids")
-    out = []
+    out: List[Dict[str, object]] = []
     for i, g in enumerate(grids):
-        d = dict(g)
+        d: Dict[str, object] = dict(g)
         d["name"] = names[i] if names is not None else d.get("name", f"view_{i:03d}")
         out.append(d)
     return json.dumps(out)
@@ -105,6 +110,8 @@ class Geometry:
         grids: per view, how the grid relates to the original image (:func:`grid`); default:
             the grid is the whole image at its own size. Needed whenever the geometry and the
             predictions were made at different sizes, crops or paddings of the same photos.
+        copy: ``None`` uses C-contiguous arrays in place and copies others, ``True`` always
+            copies, ``False`` raises ``ValueError`` for an array that would need a copy.
     """
 
     def __init__(
@@ -117,6 +124,7 @@ class Geometry:
         names: Optional[Sequence[str]] = None,
         depth_conf: Optional[np.ndarray] = None,
         grids: Optional[Sequence[Mapping[str, float]]] = None,
+        copy: Optional[bool] = None,
     ) -> None:
         self._g = _native.Geometry(
             _f32("world_points", world_points),
@@ -127,6 +135,7 @@ class Geometry:
             None if names is None else list(names),
             None if depth_conf is None else _f32("depth_conf", depth_conf),
             _grids_json(grids, names),
+            copy,
         )
 
     @classmethod
@@ -190,6 +199,7 @@ class Predictions:
         names: view names (default ``view_000``, ...), matched to the geometry's.
         grids: per view, how the maps' grid relates to the original image (:func:`grid`);
             default: each map covers its whole image.
+        copy: as for :class:`Geometry`.
     """
 
     def __init__(
@@ -197,9 +207,12 @@ class Predictions:
         maps: Mapping[str, np.ndarray],
         names: Optional[Sequence[str]] = None,
         grids: Optional[Sequence[Mapping[str, float]]] = None,
+        copy: Optional[bool] = None,
     ) -> None:
         checked = {k: _f32(f"maps[{k!r}]", v) for k, v in maps.items()}
-        self._p = _native.Predictions(checked, None if names is None else list(names), _grids_json(grids, names))
+        self._p = _native.Predictions(
+            checked, None if names is None else list(names), _grids_json(grids, names), copy
+        )
 
     @classmethod
     def read(cls, path: PathLike) -> "Predictions":

@@ -54,7 +54,7 @@ pub fn on_image(map: &Map, grid: &ViewGrid) -> Map {
         width: w,
         height: h,
         channels: c,
-        data,
+        data: data.into(),
     }
 }
 
@@ -205,7 +205,7 @@ mod tests {
         let m = on_image(&p.get(Modality::Metallic).unwrap()[0], &p.views[0]);
         assert_eq!((m.width, m.height, m.channels), (4, 2, 1));
         // Image row 0 is grid row 1 (metallic 0.25), image row 1 grid row 2 (0.5).
-        assert_eq!(m.data, [0.25, 0.25, 0.25, 0.25, 0.5, 0.5, 0.5, 0.5]);
+        assert_eq!(*m.data, [0.25, 0.25, 0.25, 0.25, 0.5, 0.5, 0.5, 0.5]);
     }
 
     #[test]
