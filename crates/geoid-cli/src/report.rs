@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use geoid_core::geometry::export::materials::{on_image, srgb_encoded};
+use geoid_core::export::materials::{on_image, srgb_encoded};
 use geoid_core::io::image::{read_image, write_png, PngBits};
 use geoid_core::io::photos::InputImage;
 use geoid_core::io::resample::resize_bicubic;

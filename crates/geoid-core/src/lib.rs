@@ -10,6 +10,7 @@ pub mod camera;
 pub mod consensus;
 pub mod error;
 pub mod evaluation;
+pub mod export;
 pub mod geometry;
 pub mod grid;
 pub mod guidance;
@@ -18,6 +19,7 @@ pub mod map;
 pub mod predictions;
 pub mod rng;
 pub mod scene;
+pub mod stats;
 pub mod synthetic;
 
 pub use error::{Error, Result};

@@ -3,7 +3,6 @@
 
 use std::path::{Path, PathBuf};
 
-use geoid_core::consensus::robust::{mad, median};
 use geoid_core::consensus::{self, Consensus, ConsensusConfig};
 use geoid_core::evaluation::consistency::{consistency, project_visible, VoxelSet};
 use geoid_core::evaluation::truth::consensus_error;
@@ -11,6 +10,7 @@ use geoid_core::map::Map;
 use geoid_core::predictions::{Modality, Predictions};
 use geoid_core::scene::simulated::SimulatedConfig;
 use geoid_core::scene::{self, select_predictions, view_files, Scene};
+use geoid_core::stats::{mad, median};
 
 fn scene_dir(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

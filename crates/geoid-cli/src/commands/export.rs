@@ -1,18 +1,14 @@
 //! `geoid export`: geometry, and the per-view material maps on it, in the formats other 3D
-//! tools open. The writers live in `geoid_core::geometry::export`; this wires the inputs.
+//! tools open. The writers live in `geoid_core::export`; this wires the inputs.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
-use geoid_core::geometry::export::gltf::write_gltf_textures;
-use geoid_core::geometry::export::materials::{
-    copy_images, write_material_folders, MaterialFolders,
-};
-use geoid_core::geometry::export::nerfstudio::{write_transforms, NerfstudioExport};
-use geoid_core::geometry::export::{
-    write_colmap, write_ply, ColmapExport, Colors, PointOptions, MAX_POINTS,
-};
+use geoid_core::export::gltf::write_gltf_textures;
+use geoid_core::export::materials::{copy_images, write_material_folders, MaterialFolders};
+use geoid_core::export::nerfstudio::{write_transforms, NerfstudioExport};
+use geoid_core::export::{write_colmap, write_ply, ColmapExport, Colors, PointOptions, MAX_POINTS};
 use geoid_core::geometry::Geometry;
 use geoid_core::io::image::{read_image, PngBits};
 use geoid_core::io::photos::list_images;

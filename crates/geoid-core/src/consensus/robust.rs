@@ -1,4 +1,7 @@
-//! The robust statistics of eq. 1: weighted median and median absolute deviation.
+//! The robust statistics of eq. 1: weighted median and median absolute deviation, and the
+//! non-robust estimators of the ablation.
+
+use crate::stats::median;
 
 /// Scale that makes the MAD a consistent estimator of a normal distribution's sigma (eq. 1).
 pub const MAD_SCALE: f64 = 1.4826;
@@ -31,40 +34,11 @@ pub fn weighted_median(items: &mut [(f32, f32)]) -> Option<f32> {
     items.last().map(|x| x.0)
 }
 
-/// Plain median; the mean of the two middle values for an even count. `values` is reordered.
-pub fn median(values: &mut [f32]) -> Option<f32> {
-    let n = values.len();
-    if n == 0 {
-        return None;
-    }
-    let mid = n / 2;
-    let (_, &mut upper, _) = values.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-    if n % 2 == 1 {
-        return Some(upper);
-    }
-    let lower = values[..mid]
-        .iter()
-        .copied()
-        .max_by(|a, b| a.total_cmp(b))
-        .expect("mid > 0 for even n >= 2");
-    Some(((lower as f64 + upper as f64) * 0.5) as f32)
-}
-
 /// `1.4826 * median |y - centre|` (eq. 1's sigma). `scratch` is overwritten.
 pub fn scaled_mad(values: &[f32], centre: f32, scratch: &mut Vec<f32>) -> f32 {
     scratch.clear();
     scratch.extend(values.iter().map(|v| (v - centre).abs()));
     median(scratch).map_or(0.0, |m| (MAD_SCALE * m as f64) as f32)
-}
-
-/// Plain MAD around the plain median, `median |y - median y|` (the evaluation's C_v, no 1.4826).
-pub fn mad(values: &[f32], scratch: &mut Vec<f32>) -> Option<f32> {
-    scratch.clear();
-    scratch.extend_from_slice(values);
-    let m = median(scratch)?;
-    scratch.clear();
-    scratch.extend(values.iter().map(|v| (v - m).abs()));
-    median(scratch)
 }
 
 /// Weighted mean and weighted standard deviation (population form, weights as frequencies):
@@ -149,14 +123,9 @@ mod tests {
     }
 
     #[test]
-    fn median_and_mad_by_hand() {
-        assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(2.5));
+    fn scaled_mad_by_hand() {
         let mut s = Vec::new();
         // Values 1, 2, 3, 4, 10 around 3: deviations 2, 1, 0, 1, 7 -> median 1 -> 1.4826.
         assert_eq!(scaled_mad(&[1.0, 2.0, 3.0, 4.0, 10.0], 3.0, &mut s), 1.4826);
-        // Plain MAD of 1, 2, 4, 8: median 3, deviations 2, 1, 1, 5 -> median 1.5.
-        assert_eq!(mad(&[1.0, 2.0, 4.0, 8.0], &mut s), Some(1.5));
-        assert_eq!(mad(&[0.5, 0.5], &mut s), Some(0.0));
     }
 }

@@ -9,9 +9,9 @@
 
 use rayon::prelude::*;
 
-use crate::consensus::robust::median;
 use crate::consensus::sort::{run_starts, sort_pairs};
 use crate::rng::mix64;
+use crate::stats::median;
 
 /// Bits per axis of a cell coordinate: at most 2^21 cells per axis.
 const KEY_BITS: u32 = 21;

@@ -10,12 +10,12 @@ use std::collections::BTreeMap;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::consensus::robust::mad;
 use crate::consensus::visibility::DepthView;
 use crate::consensus::{on_grid, Consensus};
 use crate::error::{Error, Result};
 use crate::grid::ViewGrid;
 use crate::predictions::{Modality, Predictions};
+use crate::stats::mad;
 
 /// Which voxels to score.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -193,7 +193,7 @@ pub fn consistency(
         let mean = per.iter().sum::<f64>() / n;
         let var = per.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
         let mut sorted: Vec<f32> = per.iter().map(|&x| x as f32).collect();
-        let median = crate::consensus::robust::median(&mut sorted).unwrap_or(0.0) as f64;
+        let median = crate::stats::median(&mut sorted).unwrap_or(0.0) as f64;
         report.modalities.insert(
             m.name().to_string(),
             ModalityScore {

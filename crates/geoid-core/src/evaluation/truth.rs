@@ -8,12 +8,12 @@ use std::collections::BTreeMap;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::consensus::robust::median;
 use crate::consensus::Consensus;
 use crate::error::{Error, Result};
 use crate::evaluation::consistency::project_visible;
 use crate::map::round_to_pixel;
 use crate::predictions::{Modality, Predictions};
+use crate::stats::median;
 
 /// Mean and spread of a per-voxel error.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

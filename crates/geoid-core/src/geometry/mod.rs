@@ -4,7 +4,6 @@
 //! reference VGGT demo ([`npz`]), and COLMAP models with dense depth ([`colmap`]).
 
 pub mod colmap;
-pub mod export;
 pub mod file;
 pub mod npz;
 pub mod perturb;

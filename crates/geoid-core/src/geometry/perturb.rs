@@ -89,7 +89,7 @@ impl Perturbation {
                 .copied()
                 .filter(|z| z.is_finite() && *z > 0.0)
                 .collect();
-            let median = crate::consensus::robust::median(&mut valid).unwrap_or(1.0) as f64;
+            let median = crate::stats::median(&mut valid).unwrap_or(1.0) as f64;
             for (z, cf) in d.iter_mut().zip(c.iter_mut()) {
                 // Drawn for every pixel, valid or not, so draws stay aligned with pixels.
                 let noise = r.next_normal();

@@ -3,7 +3,7 @@
 
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::error::{Error, Result};
 
@@ -29,7 +29,7 @@ pub enum Durability {
 /// Writes `path` through `fill`, atomically and [`Durability::Synced`].
 pub fn write_atomic<F>(path: &Path, fill: F) -> Result<()>
 where
-    F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
+    F: FnOnce(&mut BufWriter<&File>) -> std::io::Result<()>,
 {
     write_atomic_with(path, Durability::Synced, fill)
 }
@@ -38,16 +38,31 @@ where
 /// durable as `durability` says.
 pub fn write_atomic_with<F>(path: &Path, durability: Durability, fill: F) -> Result<()>
 where
-    F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
+    F: FnOnce(&mut BufWriter<&File>) -> std::io::Result<()>,
 {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
     remove_stale_temps(path);
-    let tmp = temp_path(path);
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    // A name unique to this write (several threads of one process may write files of one name
+    // in one folder), carrying the PID so that the temp file of a killed writer can be told
+    // from a live one's; removed on any error or panic (the guard's drop). Mode 0666 before
+    // the umask, as `File::create` gives, not tempfile's private 0600: outputs are for sharing.
+    let prefix = format!(".{}.{}.", file_name(path), std::process::id());
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(".tmp");
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(fs::Permissions::from_mode(0o666));
+    }
+    let tmp = builder.tempfile_in(dir).map_err(|e| Error::io(path, e))?;
     let result = (|| {
-        let file = File::create(&tmp)?;
-        let mut w = BufWriter::with_capacity(1 << 20, file);
+        let mut w = BufWriter::with_capacity(1 << 20, tmp.as_file());
         fill(&mut w)?;
         w.flush()?;
         if durability == Durability::Synced {
@@ -55,14 +70,10 @@ where
         }
         Ok(())
     })();
-    if let Err(e) = result {
-        let _ = fs::remove_file(&tmp);
-        return Err(Error::io(path, e));
-    }
-    fs::rename(&tmp, path).map_err(|e| {
-        let _ = fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
+    result.map_err(|e| Error::io(path, e))?;
+    tmp.persist(path)
+        .map(drop)
+        .map_err(|e| Error::io(path, e.error))
 }
 
 /// Writes bytes atomically.
@@ -76,12 +87,8 @@ fn file_name(path: &Path) -> String {
         .unwrap_or_else(|| "out".into())
 }
 
-fn temp_path(path: &Path) -> PathBuf {
-    path.with_file_name(format!(".{}.{}.tmp", file_name(path), std::process::id()))
-}
-
 /// Removes the temporary files that earlier writes of `path` left when their process was
-/// killed (`.NAME.PID.tmp` of a PID that no longer runs). Only where /proc tells which
+/// killed (`.NAME.PID.XXXXXX.tmp` of a PID that no longer runs). Only where /proc tells which
 /// processes run; a live process of that PID keeps its file.
 fn remove_stale_temps(path: &Path) {
     let proc = Path::new("/proc/self");
@@ -106,6 +113,7 @@ fn remove_stale_temps(path: &Path) {
         let Some(pid) = name
             .strip_prefix(&prefix)
             .and_then(|r| r.strip_suffix(".tmp"))
+            .and_then(|r| r.split('.').next())
             .and_then(|p| p.parse::<u32>().ok())
         else {
             continue;
@@ -125,9 +133,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a.bin");
         // PID 1 always runs; 4294967295 never does (above any pid_max).
-        let dead = dir.path().join(".a.bin.4294967295.tmp");
-        let live = dir.path().join(".a.bin.1.tmp");
-        let other = dir.path().join(".b.bin.4294967295.tmp");
+        let dead = dir.path().join(".a.bin.4294967295.Ab3xYz.tmp");
+        let live = dir.path().join(".a.bin.1.Ab3xYz.tmp");
+        let other = dir.path().join(".b.bin.4294967295.Ab3xYz.tmp");
         for f in [&dead, &live, &other] {
             fs::write(f, b"partial").unwrap();
         }
@@ -148,6 +156,49 @@ mod tests {
         });
         assert!(err.is_err());
         assert_eq!(fs::read(&p).unwrap(), b"old");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_panicking_writer_leaves_no_temp_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.txt");
+        let caught = std::panic::catch_unwind(|| {
+            write_atomic(&p, |w| {
+                w.write_all(b"half")?;
+                panic!("writer bug")
+            })
+        });
+        assert!(caught.is_err());
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn outputs_are_created_readable_as_file_create_makes_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let (ours, plain) = (dir.path().join("a.txt"), dir.path().join("b.txt"));
+        write_bytes_atomic(&ours, b"x").unwrap();
+        fs::write(&plain, b"x").unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        let mode = |p: &Path| fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&ours), mode(&plain));
+    }
+
+    #[test]
+    fn threads_writing_one_name_never_share_a_temp_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("same.bin");
+        std::thread::scope(|s| {
+            for t in 0..8u8 {
+                let p = &p;
+                s.spawn(move || write_bytes_atomic(p, &[t; 4096]).unwrap());
+            }
+        });
+        // Whole content of one writer, never a mix, and no temp file left.
+        let got = fs::read(&p).unwrap();
+        assert_eq!(got.len(), 4096);
+        assert!(got.iter().all(|&b| b == got[0]));
         assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 }

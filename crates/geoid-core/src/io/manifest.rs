@@ -10,6 +10,7 @@ use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use xxhash_rust::xxh3::Xxh3;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
@@ -18,13 +19,14 @@ use crate::io::atomic::write_bytes_atomic;
 /// geometry) by size and modification time, which is what changes when they are replaced.
 pub const CONTENT_HASH_LIMIT: u64 = 256 << 20;
 
-/// A 64-bit FNV-1a fingerprint, stable across builds and platforms.
-#[derive(Clone, Debug)]
-pub struct Fingerprint(u64);
+/// A 64-bit XXH3 fingerprint, stable across builds and platforms (the algorithm is specified,
+/// not Rust's `Hash`), and fast enough to read stage outputs of hundreds of MB at disk speed.
+#[derive(Clone, Default)]
+pub struct Fingerprint(Xxh3);
 
-impl Default for Fingerprint {
-    fn default() -> Self {
-        Fingerprint(0xcbf2_9ce4_8422_2325)
+impl std::fmt::Debug for Fingerprint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Fingerprint({})", self.hex())
     }
 }
 
@@ -36,10 +38,7 @@ impl Fingerprint {
 
     /// Adds bytes.
     pub fn bytes(&mut self, data: &[u8]) -> &mut Self {
-        for &b in data {
-            self.0 ^= u64::from(b);
-            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
-        }
+        self.0.update(data);
         self
     }
 
@@ -100,7 +99,7 @@ impl Fingerprint {
 
     /// The fingerprint as 16 hex digits.
     pub fn hex(&self) -> String {
-        format!("{:016x}", self.0)
+        format!("{:016x}", self.0.digest())
     }
 }
 
@@ -213,10 +212,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn fnv1a_of_known_strings() {
-        // FNV-1a 64 test vectors: "" -> cbf29ce484222325, "a" -> af63dc4c8601ec8c.
-        assert_eq!(Fingerprint::new().hex(), "cbf29ce484222325");
-        assert_eq!(Fingerprint::new().bytes(b"a").hex(), "af63dc4c8601ec8c");
+    fn xxh3_of_known_inputs() {
+        // XXH3-64, seed 0, as the reference (Python's `xxhash.xxh3_64_hexdigest`) gives them;
+        // the long input crosses the streaming hasher's internal blocks, fed in uneven pieces.
+        assert_eq!(Fingerprint::new().hex(), "2d06800538d394c2");
+        assert_eq!(Fingerprint::new().bytes(b"a").hex(), "e6c632b61e964e1f");
+        let long: Vec<u8> = (0..256_000).map(|i| (i % 256) as u8).collect();
+        let mut f = Fingerprint::new();
+        for piece in long.chunks(1000 + 17) {
+            f.bytes(piece);
+        }
+        assert_eq!(f.hex(), "776474c39d20f9aa");
         let (mut a, mut b) = (Fingerprint::new(), Fingerprint::new());
         a.str("ab").str("c");
         b.str("a").str("bc");

@@ -120,7 +120,7 @@ impl Dtype {
         let it = raw.chunks_exact(size);
         match self {
             Dtype::F2 => it
-                .map(|c| crate::io::safetensors::f16_to_f32(u16::from_le_bytes(le(c))))
+                .map(|c| half::f16::from_le_bytes(le(c)).to_f32())
                 .collect(),
             Dtype::F4 => it.map(|c| f32::from_le_bytes(le(c))).collect(),
             Dtype::F8 => it.map(|c| f64::from_le_bytes(le(c)) as f32).collect(),

@@ -276,7 +276,7 @@ impl SafetensorsFile {
                 .collect(),
             "F16" => buf
                 .chunks_exact(2)
-                .map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]])))
+                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
                 .collect(),
             "BF16" => buf
                 .chunks_exact(2)
@@ -370,24 +370,6 @@ pub fn check_shape(
             want.join(", ")
         ),
     ))
-}
-
-/// IEEE half to single precision (shared with the `.npy` reader).
-pub(crate) fn f16_to_f32(h: u16) -> f32 {
-    let sign = ((h >> 15) as u32) << 31;
-    let exp = ((h >> 10) & 0x1f) as u32;
-    let frac = (h & 0x3ff) as u32;
-    let bits = match (exp, frac) {
-        (0, 0) => sign,
-        (0, _) => {
-            // Subnormal: value = frac * 2^-24.
-            let v = frac as f32 * (1.0 / 16_777_216.0);
-            return if sign != 0 { -v } else { v };
-        }
-        (0x1f, _) => sign | 0x7f80_0000 | (frac << 13),
-        _ => sign | ((exp + 112) << 23) | (frac << 13),
-    };
-    f32::from_bits(bits)
 }
 
 /// Data of one tensor to write, borrowed from the caller.
@@ -634,15 +616,6 @@ mod tests {
         let mut f = SafetensorsFile::open(&theirs).unwrap();
         assert_eq!(f.read_f32("h").unwrap(), (vec![2], vec![1.0, -2.0]));
         assert_eq!(f.read_f32("f").unwrap(), (vec![3, 1], a.to_vec()));
-    }
-
-    #[test]
-    fn half_precision_values() {
-        assert_eq!(f16_to_f32(0x3c00), 1.0);
-        assert_eq!(f16_to_f32(0xc000), -2.0);
-        assert_eq!(f16_to_f32(0x3555), 0.333_251_95);
-        assert_eq!(f16_to_f32(0x0001), 5.960_464_5e-8);
-        assert!(f16_to_f32(0x7c00).is_infinite());
     }
 
     #[test]

@@ -20,12 +20,12 @@
 
 use rayon::prelude::*;
 
-use crate::consensus::robust::median;
 use crate::error::{Error, Result};
 use crate::map::Map;
 use crate::predictions::{Modality, Predictions};
 use crate::rng::{hash_str, mix64, SplitMix64};
 use crate::scene::Scene;
+use crate::stats::median;
 
 /// The knobs; [`Default`] is a moderately inconsistent predictor.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -31,8 +31,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::{json, Map as JsonMap, Value};
 
+use super::colmap::{colmap_depth_map, pinholes};
 use super::materials::{modality_on_images, srgb_encoded};
-use super::{check_geometry, colmap_depth_map, pinholes, write_ply, PointOptions};
+use super::{check_geometry, write_ply, PointOptions};
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::geometry::Geometry;
@@ -229,7 +230,7 @@ pub fn write_transforms(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::export::testing;
+    use crate::export::testing;
     use crate::io::image::read_image;
 
     /// [`testing::hand`] at depth 2 m except one pixel at 70 m.

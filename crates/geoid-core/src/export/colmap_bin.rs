@@ -15,7 +15,8 @@
 use std::io::Write;
 use std::path::Path;
 
-use super::{Pinhole, Selected};
+use super::colmap::Pinhole;
+use super::points::Selected;
 use crate::error::Result;
 use crate::geometry::Geometry;
 use crate::io::atomic::write_atomic;

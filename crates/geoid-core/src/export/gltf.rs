@@ -79,7 +79,7 @@ pub fn write_gltf_textures(dir: &Path, p: &Predictions, bits: PngBits) -> Result
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::export::testing;
+    use crate::export::testing;
     use crate::io::image::{linear_to_srgb, read_image};
 
     #[test]

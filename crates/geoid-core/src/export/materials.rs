@@ -196,7 +196,7 @@ pub fn write_material_folders(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::export::testing;
+    use crate::export::testing;
     use crate::io::image::{linear_to_srgb, read_image};
 
     #[test]
