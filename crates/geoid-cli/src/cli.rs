@@ -33,6 +33,10 @@ pub enum CoreCommand {
     /// nerfstudio, glTF textures).
     #[command(subcommand)]
     Export(commands::export::Export),
+    /// Check that a pass folder written in shards (`geoid predict|guide --shard K/N`) holds
+    /// every view, made with one set of settings, and write its combined files (views.json,
+    /// predictions.safetensors).
+    Merge(commands::merge::Args),
     /// Write a synthetic scene (geometry, perturbed predictions, true maps) with known answers.
     Synth(commands::synth::Args),
     /// A rendered scene's true or perturbed geometry as a geometry file, and the simulated
@@ -47,6 +51,7 @@ impl CoreCommand {
             CoreCommand::Consensus(a) => commands::consensus::run(a),
             CoreCommand::Eval(a) => commands::eval::run(a),
             CoreCommand::Export(e) => commands::export::run(e),
+            CoreCommand::Merge(a) => commands::merge::run(a),
             CoreCommand::Synth(a) => commands::synth::run(a),
             CoreCommand::Scene(a) => commands::scene::run(a),
         }

@@ -16,3 +16,4 @@ pub mod inputs;
 pub mod plot;
 pub mod progress;
 pub mod report;
+pub mod shard;

@@ -6,6 +6,7 @@ pub mod bench_consistency;
 pub mod consensus;
 pub mod eval;
 pub mod export;
+pub mod merge;
 pub mod options;
 pub mod scene;
 pub mod synth;

@@ -11,10 +11,12 @@ use geoid_models::guidance::{GuidanceConfig, OptimizerKind};
 use geoid_models::predictor::PredictorKind;
 use serde::Serialize;
 
-use crate::predict::{write_predictions, ModelArgs};
+use crate::predict::{images_fingerprint, model_fingerprint, summary_name, write_pass, ModelArgs};
 use geoid_cli::commands::options::{GuideArgs, Optimizer};
 use geoid_cli::inputs::{check_output, write_json};
 use geoid_cli::progress::bar;
+use geoid_cli::shard::{restrict_consensus, ViewSubset};
+use geoid_core::io::manifest::Fingerprint;
 
 /// The sampler's settings from the command line's.
 pub trait GuideConfig {
@@ -54,7 +56,8 @@ impl GuideConfig for GuideArgs {
 }
 
 /// Writes OUT like `geoid predict` does, plus OUT/guide.json (settings, per-view target
-/// counts and the loss at every guided step).
+/// counts and the loss at every guided step); with --shard or --view-names only those views'
+/// folders and `OUT/guide.<shard>.json` (`geoid merge --consensus` then writes the combined files).
 #[derive(clap::Args)]
 pub struct Args {
     /// The consensus file (`geoid consensus` output).
@@ -70,6 +73,8 @@ pub struct Args {
     pub model: ModelArgs,
     #[command(flatten)]
     pub guide: GuideArgs,
+    #[command(flatten)]
+    pub subset: ViewSubset,
 }
 
 #[derive(Serialize)]
@@ -103,15 +108,23 @@ struct Summary {
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
     check_output(&a.out, &[&a.images, &a.consensus])?;
-    let cfg = a
-        .guide
-        .config(a.model.kind(), a.model.paper_steps_and_resolution().0)?;
+    let (steps, resolution) = a.model.paper_steps_and_resolution();
+    let cfg = a.guide.config(a.model.kind(), steps)?;
     let png = a.model.png()?;
     let opts = a.model.options(true, 1, 1)?;
     let consensus = consensus_file::read(&a.consensus)?;
+    let names: Vec<String> = consensus.views.iter().map(|v| v.name.clone()).collect();
+    let picked = a.subset.pick(&names)?;
+    let consensus = restrict_consensus(consensus, &picked);
     let mut l = a.model.load(&a.images)?;
+    let key = Fingerprint::new()
+        .path(&a.consensus)?
+        .str(&images_fingerprint(&l.images)?.hex())
+        .str(&model_fingerprint(&a.model, steps, resolution, &opts)?.hex())
+        .str(&format!("{cfg:?}"))
+        .hex();
     let t0 = Instant::now();
-    let pb = bar(l.images.len() as u64, "guided pass");
+    let pb = bar(picked.len() as u64, "guided pass");
     let (out, views) = l
         .model
         .guide(&l.images, &consensus, &opts, &cfg, &mut l.noise, |v| {
@@ -120,7 +133,13 @@ pub fn run(a: Args) -> Result<()> {
         })?;
     pb.finish_and_clear();
     let seconds_guide = t0.elapsed().as_secs_f64();
-    write_predictions(&a.out, &out, png)?;
+    write_pass(
+        &a.out,
+        &out,
+        png,
+        &key,
+        (!a.subset.is_some()).then_some(names.as_slice()),
+    )?;
     let n = views.len().max(1);
     let summary = Summary {
         model: l.model.kind().name(),
@@ -151,12 +170,19 @@ pub fn run(a: Args) -> Result<()> {
             })
             .collect(),
     };
-    write_json(&a.out.join("guide.json"), &summary)?;
+    write_json(&a.out.join(summary_name("guide", &a.subset)), &summary)?;
     eprintln!(
         "{} views guided in {seconds_guide:.1} s ({:.2} s per view); predictions in {}",
         summary.views.len(),
         summary.seconds_per_view,
         a.out.display()
     );
+    if a.subset.is_some() {
+        eprintln!(
+            "once every shard is done: geoid merge {} --consensus {}",
+            a.out.display(),
+            a.consensus.display()
+        );
+    }
     Ok(())
 }

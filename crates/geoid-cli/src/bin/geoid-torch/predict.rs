@@ -6,9 +6,8 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use geoid_cli::commands::options::Model;
-use geoid_core::io::image::{write_exr, write_png, PngBits};
-use geoid_core::predictions;
-use geoid_core::predictions::folder::FolderWriteOptions;
+use geoid_core::io::image::PngBits;
+use geoid_core::io::manifest::Fingerprint;
 use geoid_models::device::{check_precision, parse_device, Precision};
 use geoid_models::pipelines::noise::NoiseFile;
 use geoid_models::pipelines::rgbx::Aov;
@@ -18,6 +17,7 @@ use serde::Serialize;
 
 use geoid_cli::inputs::{check_output, write_json};
 use geoid_cli::progress::bar;
+use geoid_cli::shard::{merge, write_views, ViewSubset};
 
 /// The predictor's library name for the command line's choice.
 pub trait ModelKind {
@@ -217,46 +217,84 @@ impl ModelArgs {
     }
 }
 
-/// Writes predictions as the folder form (EXR + PNG per view, views.json) and, when every view
-/// has one size, also as `predictions.safetensors` inside it; extra maps (RGB<->X's normal and
-/// irradiance) go beside the others in each view's folder.
-pub fn write_predictions(out: &Path, output: &PredictOutput, png: Option<PngBits>) -> Result<()> {
-    let preds = &output.predictions;
-    if preds.modalities().is_empty() {
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    } else {
-        predictions::folder::write(out, preds, &FolderWriteOptions { exr: true, png })?;
-        let first = preds.size_of(0);
-        if (0..preds.views.len()).all(|i| preds.size_of(i) == first) {
-            predictions::file::write(&out.join("predictions.safetensors"), preds)?;
-        } else {
-            tracing::warn!(
-                "the images differ in size, so there is no predictions.safetensors (it holds one grid); the folder form has every view"
-            );
-        }
+/// The fingerprint of the model and its settings: what a view's maps are made from beside its
+/// photo, so that views written by different processes can be checked to belong together.
+pub fn model_fingerprint(
+    a: &ModelArgs,
+    steps: usize,
+    resolution: i64,
+    opts: &PredictorOptions,
+) -> Result<Fingerprint> {
+    let kind = a.kind();
+    let mut fp = Fingerprint::new();
+    fp.str(env!("CARGO_PKG_VERSION"))
+        .str(kind.name())
+        .str(&a.png_bits.to_string())
+        .str(a.weights())
+        .str(a.variant.as_deref().unwrap_or(""))
+        .str(&format!(
+            "{steps} {resolution} {} {:?} {} {:?}",
+            a.seed, a.noise, a.precision, opts.aovs
+        ));
+    if let Some(n) = &a.noise {
+        fp.path(n)?;
     }
-    for (name, maps) in &output.extra {
-        for (view, map) in preds.views.iter().zip(maps) {
-            let dir = out.join(&view.name);
-            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-            write_exr(&dir.join(format!("{name}.exr")), map)?;
-            if let Some(bits) = png {
-                // Irradiance is linear light like albedo; the normal is an encoding, kept as is.
-                write_png(
-                    &dir.join(format!("{name}.png")),
-                    map,
-                    bits,
-                    name == "irradiance",
-                )?;
-            }
-        }
+    // The model's own files (configs and weights), not whatever else its folder holds (the
+    // cached text embedding is written there on first use).
+    let root = a.root()?;
+    for f in kind
+        .needed_files(a.variant.as_deref())
+        .names()
+        .map(|f| root.join(f))
+        .filter(|f| f.is_file())
+    {
+        fp.str(&f.to_string_lossy()).path(&f)?;
+    }
+    Ok(fp)
+}
+
+/// The fingerprint of the photos, by name and content.
+pub fn images_fingerprint(images: &[InputImage]) -> Result<Fingerprint> {
+    let mut fp = Fingerprint::new();
+    for img in images {
+        fp.str(&img.name).path(&img.path)?;
+    }
+    Ok(fp)
+}
+
+/// The images `subset` picks, in their order.
+pub fn pick_images(images: &[InputImage], subset: &ViewSubset) -> Result<Vec<InputImage>> {
+    let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
+    Ok(subset
+        .pick(&names)?
+        .into_iter()
+        .map(|i| images[i].clone())
+        .collect())
+}
+
+/// Writes a pass: every view's folder (see [`geoid_cli::shard`]), then - for the whole pass,
+/// `names` being all its views in order - the combined views.json and predictions.safetensors
+/// (when every view has one size); for a subset only its views' folders.
+pub fn write_pass(
+    out: &Path,
+    output: &PredictOutput,
+    png: Option<PngBits>,
+    key: &str,
+    whole: Option<&[String]>,
+) -> Result<()> {
+    write_views(out, &output.predictions, &output.extra, png, key)?;
+    if let Some(names) = whole {
+        merge(out, names, Some(key), &|_| "this command again".into())?;
     }
     Ok(())
 }
 
 /// Writes `OUT/<view>/{albedo,roughness,metallic}.{exr,png}` (linear EXR; PNG with albedo
-/// sRGB-encoded; RGB<->X's normal and irradiance beside them when asked for), OUT/views.json, OUT/predictions.safetensors (the same maps in one file, when
-/// all images have one size) and OUT/predict.json (settings and timings).
+/// sRGB-encoded; RGB<->X's normal and irradiance beside them when asked for) and
+/// `OUT/<view>/view.json`, OUT/views.json, OUT/predictions.safetensors (the same maps in one
+/// file, when all images have one size) and OUT/predict.json (settings and timings). With
+/// --shard or --view-names only those views' folders and `OUT/predict.<shard>.json`; `geoid
+/// merge` writes the combined files once every shard is done.
 #[derive(clap::Args)]
 pub struct Args {
     /// Folder of photos (.png, .jpg, .jpeg; .exr is sRGB-encoded first), taken in sorted
@@ -274,6 +312,8 @@ pub struct Args {
     /// Samples through the UNet at once (views x ensemble members; same-size views share a batch).
     #[arg(long, default_value_t = 1)]
     pub batch_size: usize,
+    #[command(flatten)]
+    pub subset: ViewSubset,
 }
 
 #[derive(Serialize)]
@@ -305,20 +345,32 @@ pub fn run(a: Args) -> Result<()> {
     let mut l = a.model.load(&a.images)?;
     let steps = l.model.steps(&opts);
     let resolution = l.model.resolution(&opts);
-    let n = l.images.len();
+    let images = pick_images(&l.images, &a.subset)?;
+    let n = images.len();
+    let key = images_fingerprint(&l.images)?
+        .str(&model_fingerprint(&a.model, steps, resolution, &opts)?.hex())
+        .str(&format!("{} {}", a.ensemble, a.batch_size))
+        .hex();
     tracing::info!(
         "{n} views, {steps} steps at {resolution} px, ensemble {}",
         a.ensemble
     );
     let t1 = Instant::now();
     let pb = bar(n as u64, "predicting");
-    let out = l.model.predict(&l.images, &opts, &mut l.noise, |name| {
+    let out = l.model.predict(&images, &opts, &mut l.noise, |name| {
         pb.set_message(format!("predicting ({name})"));
         pb.inc(1);
     })?;
     pb.finish_and_clear();
     let seconds_predict = t1.elapsed().as_secs_f64();
-    write_predictions(&a.out, &out, png)?;
+    let all: Vec<String> = l.images.iter().map(|i| i.name.clone()).collect();
+    write_pass(
+        &a.out,
+        &out,
+        png,
+        &key,
+        (!a.subset.is_some()).then_some(all.as_slice()),
+    )?;
     let mut modalities: Vec<&str> = out
         .predictions
         .modalities()
@@ -340,13 +392,30 @@ pub fn run(a: Args) -> Result<()> {
         precision: &a.model.precision,
         seconds_load: l.seconds_load,
         seconds_predict,
-        seconds_per_view: seconds_predict / n as f64,
+        seconds_per_view: seconds_predict / n.max(1) as f64,
     };
-    write_json(&a.out.join("predict.json"), &summary)?;
+    write_json(&a.out.join(summary_name("predict", &a.subset)), &summary)?;
     eprintln!(
         "{n} views in {seconds_predict:.1} s ({:.2} s per view); predictions in {}",
         summary.seconds_per_view,
         a.out.display()
     );
+    if a.subset.is_some() {
+        eprintln!(
+            "once every shard is done: geoid merge {} --images {}",
+            a.out.display(),
+            a.images.display()
+        );
+    }
     Ok(())
+}
+
+/// The summary file of a command: `<command>.json`, or `<command>.<subset>.json` for a subset,
+/// so that shards writing into one folder keep their own.
+pub fn summary_name(command: &str, subset: &ViewSubset) -> String {
+    if subset.is_some() {
+        format!("{command}.{}.json", subset.label())
+    } else {
+        format!("{command}.json")
+    }
 }

@@ -2,6 +2,13 @@
 //! guided predictions, evaluation of both on the held-out voxels. Every stage records a
 //! fingerprint of its inputs and settings in OUT/manifest.json and is skipped on a rerun when
 //! that is unchanged and its outputs are there, so an interrupted run resumes.
+//!
+//! `--only STAGE` runs one stage, and `--shard K/N` (or `--view-names`) one shard of a per-view
+//! pass, so that a scheduler (the Python package's Ray driver) can spread a scene over
+//! machines sharing OUT: geometry, then the unguided shards, then the consensus (which merges
+//! the unguided views after checking that every one is there), then the guided shards, then
+//! the evaluation. Every view folder records the key it was made with, so a retried or resumed
+//! shard only computes the views that are missing.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -19,11 +26,14 @@ use serde::Serialize;
 
 use crate::geometry::VggtArgs;
 use crate::guide::GuideConfig;
-use crate::predict::{write_predictions, Loaded, ModelArgs};
+use crate::predict::{images_fingerprint, model_fingerprint, Loaded, ModelArgs};
 use geoid_cli::commands::consensus::Settings;
 use geoid_cli::commands::options::GuideArgs;
 use geoid_cli::inputs::{check_output, read_geometry, read_predictions, write_json};
 use geoid_cli::progress::{bar, spinner};
+use geoid_cli::shard::{merge, restrict_consensus, view_key, write_views, ViewSubset};
+use geoid_core::io::image::PngBits;
+use geoid_models::predict::PredictOutput;
 
 /// Writes OUT/geometry.safetensors (the views used), OUT/unguided/ and OUT/guided/ (per-view
 /// EXR + PNG and predictions.safetensors), OUT/consensus.safetensors (+ .json),
@@ -64,6 +74,72 @@ pub struct Args {
     /// them beside the unguided and guided maps, with per-view error maps.
     #[arg(long, value_name = "DIR|FILE")]
     pub gt: Option<PathBuf>,
+    /// Run only this stage. The stages it reads must be done: the geometry and the consensus
+    /// by an earlier run, the unguided and guided passes at least on disk (every view, from
+    /// shards), which this run then merges and records.
+    #[arg(long, value_enum, value_name = "STAGE")]
+    pub only: Option<Stage>,
+    /// With --only unguided or --only guided: compute only these views (see --shard K/N and
+    /// --view-names), into OUT beside other shards' views.
+    #[command(flatten)]
+    pub subset: ViewSubset,
+}
+
+/// The stages of a run, in order.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Cameras and points of the views.
+    Geometry,
+    /// The unguided pass (per view).
+    Unguided,
+    /// The voxel consensus.
+    Consensus,
+    /// The guided pass (per view).
+    Guided,
+    /// The held-out consistency of both passes, summary.json and report.html.
+    Evaluation,
+}
+
+impl Stage {
+    fn name(self) -> &'static str {
+        match self {
+            Stage::Geometry => "geometry",
+            Stage::Unguided => "unguided",
+            Stage::Consensus => "consensus",
+            Stage::Guided => "guided",
+            Stage::Evaluation => "evaluation",
+        }
+    }
+
+    /// The stages whose outputs this one reads.
+    fn reads(self) -> &'static [Stage] {
+        match self {
+            Stage::Geometry | Stage::Unguided => &[],
+            Stage::Consensus => &[Stage::Geometry, Stage::Unguided],
+            Stage::Guided => &[Stage::Consensus],
+            Stage::Evaluation => &[Stage::Consensus, Stage::Unguided, Stage::Guided],
+        }
+    }
+}
+
+/// What this run does with a stage.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Role {
+    /// Compute it (skipped when the manifest says it is done).
+    Compute,
+    /// Only read it: it must be done (per-view passes: complete on disk, then merged).
+    Need,
+    /// Leave it alone.
+    Skip,
+}
+
+fn role(only: Option<Stage>, s: Stage) -> Role {
+    match only {
+        None => Role::Compute,
+        Some(o) if o == s => Role::Compute,
+        Some(o) if o.reads().contains(&s) => Role::Need,
+        Some(_) => Role::Skip,
+    }
 }
 
 #[derive(Serialize)]
@@ -151,128 +227,9 @@ fn geometry_of(mut g: Geometry, images: &[InputImage], source: &Path) -> Result<
     Ok(g.select(&idx))
 }
 
-/// The model, loaded on first use.
-fn ensure_loaded<'a>(
-    loaded: &'a mut Option<Loaded>,
-    args: &ModelArgs,
-    images: &Path,
-) -> Result<&'a mut Loaded> {
-    if loaded.is_none() {
-        *loaded = Some(args.load(images)?);
-    }
-    loaded.as_mut().context("the model is loaded")
-}
-
-struct Stages {
-    manifest: Manifest,
-    out: PathBuf,
-    seconds: BTreeMap<String, f64>,
-    skipped: Vec<String>,
-}
-
-impl Stages {
-    /// Runs `f` unless `stage` is done with `key`; records it after.
-    fn run(
-        &mut self,
-        stage: &str,
-        key: &str,
-        outputs: &[&str],
-        f: impl FnOnce(&Path) -> Result<()>,
-    ) -> Result<()> {
-        if self.manifest.is_done(stage, key) {
-            tracing::info!("{stage}: unchanged, skipped");
-            self.skipped.push(stage.to_string());
-            self.seconds.insert(stage.to_string(), 0.0);
-            return Ok(());
-        }
-        // A stage being redone is not done: if this run is interrupted, the next one must not
-        // take the half-rewritten outputs for the old ones.
-        self.manifest.forget(stage)?;
-        let t = Instant::now();
-        f(&self.out).with_context(|| format!("stage {stage}"))?;
-        let s = t.elapsed().as_secs_f64();
-        self.manifest.record(stage, key, outputs, s)?;
-        self.seconds.insert(stage.to_string(), s);
-        Ok(())
-    }
-}
-
-/// The lock file of an output folder.
-const LOCK_FILE: &str = ".geoid-run.lock";
-
-/// Takes the output folder for this run: an OS lock on OUT/.geoid-run.lock, held until the
-/// returned file is dropped or the process ends (a crash or kill releases it too), so a second
-/// `geoid run` on the same folder stops at once instead of mixing its stages and manifest with
-/// this one's.
-fn lock_output(out: &Path) -> Result<std::fs::File> {
-    let path = out.join(LOCK_FILE);
-    let file =
-        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => bail!(
-            "{}: another `geoid run` is writing this folder (it holds {LOCK_FILE}); wait for it to finish or choose another --out",
-            out.display()
-        ),
-        Err(std::fs::TryLockError::Error(e)) => {
-            Err(e).with_context(|| format!("locking {}", path.display()))
-        }
-    }
-}
-
-/// Runs the command.
-pub fn run(a: Args) -> Result<()> {
-    let mut inputs = vec![a.images.as_path()];
-    inputs.extend(a.geometry.as_deref());
-    inputs.extend(a.gt.as_deref());
-    check_output(&a.out, &inputs)?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let _lock = lock_output(&a.out)?;
-    let kind = a.model.kind();
-    let (steps, resolution) = a.model.paper_steps_and_resolution();
-    let cfg = a.guide.config(kind, steps)?;
-    let png = a.model.png()?;
-    let images = select(list_images(&a.images)?, a.views, a.view_seed)?;
-    let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
-    let opts = a.model.options(true, 1, 1)?;
-    let mut stages = Stages {
-        manifest: Manifest::load(&a.out.join("manifest.json"))?,
-        out: a.out.clone(),
-        seconds: BTreeMap::new(),
-        skipped: Vec::new(),
-    };
-
-    let mut fp_images = Fingerprint::new();
-    for img in &images {
-        fp_images.str(&img.name).path(&img.path)?;
-    }
-    let mut fp_model = Fingerprint::new();
-    fp_model
-        .str(env!("CARGO_PKG_VERSION"))
-        .str(kind.name())
-        .str(&a.model.png_bits.to_string())
-        .str(a.model.weights())
-        .str(a.model.variant.as_deref().unwrap_or(""))
-        .str(&format!(
-            "{steps} {resolution} {} {:?} {} {:?}",
-            a.model.seed, a.model.noise, a.model.precision, opts.aovs
-        ));
-    if let Some(n) = &a.model.noise {
-        fp_model.path(n)?;
-    }
-    // The model's own files (configs and weights), not whatever else its folder holds (the
-    // cached text embedding is written there on first use).
-    let root = a.model.root()?;
-    for f in kind
-        .needed_files(a.model.variant.as_deref())
-        .names()
-        .map(|f| root.join(f))
-        .filter(|f| f.is_file())
-    {
-        fp_model.str(&f.to_string_lossy()).path(&f)?;
-    }
-
-    // Geometry: the views used, by name, from the given file or from VGGT.
+/// The fingerprint of the geometry stage: the views used, by name, and the file or the VGGT
+/// weights and settings they come from.
+fn geometry_key(a: &Args, names: &[String], fp_images: &Fingerprint) -> Result<String> {
     let mut fp_geometry = Fingerprint::new();
     fp_geometry
         .str(env!("CARGO_PKG_VERSION"))
@@ -302,25 +259,250 @@ pub fn run(a: Args) -> Result<()> {
                 ));
         }
     }
-    let geometry_key = fp_geometry.hex();
-    stages.run(
-        "geometry",
-        &geometry_key,
-        &["geometry.safetensors"],
-        |out| {
-            let g = match &a.geometry {
-                Some(src) => {
-                    let pb = spinner("geometry");
-                    let g = geometry_of(read_geometry(src, None)?, &images, src)?;
-                    pb.finish_and_clear();
-                    g
+    Ok(fp_geometry.hex())
+}
+
+/// The model, loaded on first use.
+fn ensure_loaded<'a>(
+    loaded: &'a mut Option<Loaded>,
+    args: &ModelArgs,
+    images: &Path,
+) -> Result<&'a mut Loaded> {
+    if loaded.is_none() {
+        *loaded = Some(args.load(images)?);
+    }
+    loaded.as_mut().context("the model is loaded")
+}
+
+struct Stages {
+    manifest: Manifest,
+    out: PathBuf,
+    seconds: BTreeMap<String, f64>,
+    skipped: Vec<String>,
+}
+
+impl Stages {
+    /// Runs `f` unless `stage` is done with `key`; records it after.
+    fn run(
+        &mut self,
+        stage: &str,
+        key: &str,
+        outputs: &[&str],
+        f: impl FnOnce(&Path) -> Result<()>,
+    ) -> Result<()> {
+        if self.done(stage, key) {
+            return Ok(());
+        }
+        // A stage being redone is not done: if this run is interrupted, the next one must not
+        // take the half-rewritten outputs for the old ones.
+        self.manifest.forget(stage)?;
+        let t = Instant::now();
+        f(&self.out).with_context(|| format!("stage {stage}"))?;
+        let s = t.elapsed().as_secs_f64();
+        self.manifest.record(stage, key, outputs, s)?;
+        self.seconds.insert(stage.to_string(), s);
+        Ok(())
+    }
+
+    /// Whether `stage` is done with `key` (then counted as skipped).
+    fn done(&mut self, stage: &str, key: &str) -> bool {
+        if self.manifest.is_done(stage, key) {
+            tracing::info!("{stage}: unchanged, skipped");
+            self.skipped.push(stage.to_string());
+            self.seconds.insert(stage.to_string(), 0.0);
+            return true;
+        }
+        false
+    }
+
+    /// A one-step stage this run reads but does not compute: it must be done.
+    fn require(&mut self, stage: Stage, key: &str, images: &Path) -> Result<()> {
+        if self.done(stage.name(), key) {
+            return Ok(());
+        }
+        bail!(not_done(stage, images, &self.out))
+    }
+
+    /// A per-view pass into `OUT/<stage>`: every view not already there with `key` is computed
+    /// by `compute` (given view indices into `names`) and written, then the folder is merged
+    /// and the stage recorded. With a subset, only its missing views are computed and written:
+    /// no merge, no record, since other shards are still writing. As a stage only read, it is
+    /// merged from what shards wrote, or refused naming the missing views.
+    #[allow(clippy::too_many_arguments)]
+    fn pass(
+        &mut self,
+        stage: Stage,
+        key: &str,
+        role: Role,
+        subset: &ViewSubset,
+        names: &[String],
+        images: &Path,
+        png: Option<PngBits>,
+        compute: impl FnOnce(&[usize]) -> Result<PredictOutput>,
+    ) -> Result<()> {
+        let name = stage.name();
+        let dir = self.out.join(name);
+        let out = self.out.clone();
+        let produce = |missing: &[String]| {
+            format!(
+                "geoid run {} --out {} --only {name} --view-names {} (with this run's other options)",
+                images.display(),
+                out.display(),
+                missing.join(",")
+            )
+        };
+        let todo = |picked: Vec<usize>| -> Vec<usize> {
+            picked
+                .into_iter()
+                .filter(|&i| view_key(&dir, &names[i]).as_deref() != Some(key))
+                .collect()
+        };
+        match role {
+            Role::Skip => Ok(()),
+            Role::Need => self.run(name, key, &[name], |_| {
+                merge(&dir, names, Some(key), &produce).map(|_| ())
+            }),
+            Role::Compute if subset.is_some() => {
+                if self.done(name, key) {
+                    return Ok(());
                 }
-                None => a.vggt.run(&a.vggt_weights, &a.model.device, &images)?,
-            };
-            geometry::file::write(&out.join("geometry.safetensors"), &g)?;
-            Ok(())
-        },
-    )?;
+                let picked = subset.pick(names)?;
+                let missing = todo(picked.clone());
+                let t = Instant::now();
+                write_missing(&dir, &missing, key, png, compute)
+                    .with_context(|| format!("stage {name}"))?;
+                self.seconds
+                    .insert(name.to_string(), t.elapsed().as_secs_f64());
+                eprintln!(
+                    "{name}: {} of the shard's {} views computed, {} were there; merged by the next stage",
+                    missing.len(),
+                    picked.len(),
+                    picked.len() - missing.len()
+                );
+                Ok(())
+            }
+            Role::Compute => self.run(name, key, &[name], |_| {
+                write_missing(&dir, &todo((0..names.len()).collect()), key, png, compute)?;
+                merge(&dir, names, Some(key), &produce).map(|_| ())
+            }),
+        }
+    }
+}
+
+/// The message for a stage that should have been run before.
+fn not_done(stage: Stage, images: &Path, out: &Path) -> String {
+    format!(
+        "stage {0} is not done (or its inputs changed); run it first: geoid run {1} --out {2} --only {0} (with this run's other options)",
+        stage.name(),
+        images.display(),
+        out.display()
+    )
+}
+
+/// Computes the views `idx` (none: nothing to do) and writes their folders into `dir`.
+fn write_missing(
+    dir: &Path,
+    idx: &[usize],
+    key: &str,
+    png: Option<PngBits>,
+    compute: impl FnOnce(&[usize]) -> Result<PredictOutput>,
+) -> Result<()> {
+    if idx.is_empty() {
+        return Ok(());
+    }
+    let p = compute(idx)?;
+    write_views(dir, &p.predictions, &p.extra, png, key)
+}
+
+/// The lock file of an output folder.
+const LOCK_FILE: &str = ".geoid-run.lock";
+
+/// Takes the output folder for this run: an OS lock on OUT/.geoid-run.lock, held until the
+/// returned file is dropped or the process ends (a crash or kill releases it too), so a second
+/// `geoid run` on the same folder stops at once instead of mixing its stages and manifest with
+/// this one's. Shards (`shared`) write only their own views and never the manifest, so they
+/// share the lock with each other but not with a run that writes the manifest.
+fn lock_output(out: &Path, shared: bool) -> Result<std::fs::File> {
+    let path = out.join(LOCK_FILE);
+    let file =
+        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    let locked = if shared {
+        file.try_lock_shared()
+    } else {
+        file.try_lock()
+    };
+    match locked {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "{}: another `geoid run` is writing this folder (it holds {LOCK_FILE}{}); wait for it to finish or choose another --out",
+            out.display(),
+            if shared { "" } else { ", or shards of a stage are running" }
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("locking {}", path.display()))
+        }
+    }
+}
+
+/// Runs the command.
+pub fn run(a: Args) -> Result<()> {
+    let mut inputs = vec![a.images.as_path()];
+    inputs.extend(a.geometry.as_deref());
+    inputs.extend(a.gt.as_deref());
+    check_output(&a.out, &inputs)?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let sharded = a.subset.is_some();
+    if sharded && !matches!(a.only, Some(Stage::Unguided | Stage::Guided)) {
+        bail!(
+            "--shard and --view-names split a per-view pass: give --only unguided or --only guided \
+             (the geometry, the consensus and the evaluation are one step each per scene)"
+        );
+    }
+    let _lock = lock_output(&a.out, sharded)?;
+    let roles = |s: Stage| role(a.only, s);
+    let kind = a.model.kind();
+    let (steps, resolution) = a.model.paper_steps_and_resolution();
+    let cfg = a.guide.config(kind, steps)?;
+    let png = a.model.png()?;
+    let images = select(list_images(&a.images)?, a.views, a.view_seed)?;
+    let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
+    let opts = a.model.options(true, 1, 1)?;
+    let mut stages = Stages {
+        manifest: Manifest::load(&a.out.join("manifest.json"))?,
+        out: a.out.clone(),
+        seconds: BTreeMap::new(),
+        skipped: Vec::new(),
+    };
+
+    let fp_images = images_fingerprint(&images)?;
+    let fp_model = model_fingerprint(&a.model, steps, resolution, &opts)?;
+
+    // Geometry: the views used, by name, from the given file or from VGGT.
+    if roles(Stage::Geometry) != Role::Skip {
+        let geometry_key = geometry_key(&a, &names, &fp_images)?;
+        if roles(Stage::Geometry) == Role::Need {
+            stages.require(Stage::Geometry, &geometry_key, &a.images)?;
+        } else {
+            stages.run(
+                "geometry",
+                &geometry_key,
+                &["geometry.safetensors"],
+                |out| {
+                    let g = match &a.geometry {
+                        Some(src) => {
+                            let pb = spinner("geometry");
+                            let g = geometry_of(read_geometry(src, None)?, &images, src)?;
+                            pb.finish_and_clear();
+                            g
+                        }
+                        None => a.vggt.run(&a.vggt_weights, &a.model.device, &images)?,
+                    };
+                    geometry::file::write(&out.join("geometry.safetensors"), &g)?;
+                    Ok(())
+                },
+            )?;
+        }
+    }
 
     // The model is loaded once, and only when a pass has to run.
     let mut loaded: Option<Loaded> = None;
@@ -329,63 +511,127 @@ pub fn run(a: Args) -> Result<()> {
         .str(&fp_images.hex())
         .str(&fp_model.hex())
         .hex();
-    stages.run("unguided", &unguided_key, &["unguided"], |out| {
-        let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
-        let pb = bar(images.len() as u64, "unguided pass");
-        let p = l.model.predict(&images, &opts, &mut l.noise, |name| {
-            pb.set_message(format!("unguided pass ({name})"));
-            pb.inc(1);
-        })?;
-        pb.finish_and_clear();
-        write_predictions(&out.join("unguided"), &p, png)
-    })?;
-
-    let settings = &a.consensus;
-    let consensus_key = Fingerprint::new()
-        .path(&a.out.join("geometry.safetensors"))?
-        .path(&a.out.join("unguided"))?
-        .str(&format!("{:?}", settings.config()))
-        .hex();
-    stages.run(
-        "consensus",
-        &consensus_key,
-        &["consensus.safetensors", "consensus.json"],
-        |out| {
-            let pb = spinner("consensus");
-            let g = geometry::file::read(&out.join("geometry.safetensors"))?;
-            // The folder form: it holds every view whatever their sizes.
-            let p = read_predictions(&out.join("unguided"))?
-                .matched_to(&g.views, &out.join("unguided"))?;
-            let mut c = consensus::run_with_progress(g, &p, &settings.config(), &mut |s| {
-                pb.set_message(s.to_string())
+    stages.pass(
+        Stage::Unguided,
+        &unguided_key,
+        roles(Stage::Unguided),
+        &a.subset,
+        &names,
+        &a.images,
+        png,
+        |idx| {
+            let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
+            let chosen: Vec<InputImage> = idx.iter().map(|&i| images[i].clone()).collect();
+            let pb = bar(chosen.len() as u64, "unguided pass");
+            let p = l.model.predict(&chosen, &opts, &mut l.noise, |name| {
+                pb.set_message(format!("unguided pass ({name})"));
+                pb.inc(1);
             })?;
-            let path = out.join("consensus.safetensors");
-            consensus_file::write(&path, &c)?;
-            c.summary.peak_rss_bytes = geoid_cli::inputs::peak_rss_bytes();
-            consensus_file::write_summary(&path, &c.summary)?;
             pb.finish_and_clear();
-            Ok(())
+            Ok(p)
         },
     )?;
 
-    let guided_key = Fingerprint::new()
-        .path(&a.out.join("consensus.safetensors"))?
-        .str(&fp_images.hex())
-        .str(&fp_model.hex())
-        .str(&format!("{cfg:?}"))
-        .hex();
-    stages.run("guided", &guided_key, &["guided"], |out| {
-        let c = consensus_file::read(&out.join("consensus.safetensors"))?;
-        let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
-        let pb = bar(images.len() as u64, "guided pass");
-        let (p, _) = l.model.guide(&images, &c, &opts, &cfg, &mut l.noise, |v| {
-            pb.set_message(format!("guided pass ({})", v.name));
-            pb.inc(1);
-        })?;
-        pb.finish_and_clear();
-        write_predictions(&out.join("guided"), &p, png)
-    })?;
+    let settings = &a.consensus;
+    // The guided pass's key takes the consensus stage's (what the consensus is computed from)
+    // rather than the consensus file's bytes, which hold its timings: so the views of a pass
+    // carry the same key whichever run, retried or not, wrote its consensus file.
+    let mut consensus_stage_key = String::new();
+    if roles(Stage::Consensus) != Role::Skip {
+        let consensus_key = Fingerprint::new()
+            .path(&a.out.join("geometry.safetensors"))
+            .and_then(|f| f.path(&a.out.join("unguided")))
+            .map(|f| f.str(&format!("{:?}", settings.config())).hex());
+        // A stage that only reads the consensus needs it there, inputs and all.
+        let consensus_key = match consensus_key {
+            Ok(k) => k,
+            Err(e) if roles(Stage::Consensus) == Role::Need => {
+                return Err(anyhow::Error::from(e).context(not_done(
+                    Stage::Consensus,
+                    &a.images,
+                    &a.out,
+                )))
+            }
+            Err(e) => return Err(e.into()),
+        };
+        consensus_stage_key.clone_from(&consensus_key);
+        if roles(Stage::Consensus) == Role::Need {
+            stages.require(Stage::Consensus, &consensus_key, &a.images)?;
+        } else {
+            stages.run(
+                "consensus",
+                &consensus_key,
+                &["consensus.safetensors", "consensus.json"],
+                |out| {
+                    let pb = spinner("consensus");
+                    let g = geometry::file::read(&out.join("geometry.safetensors"))?;
+                    // The folder form: it holds every view whatever their sizes.
+                    let p = read_predictions(&out.join("unguided"))?
+                        .matched_to(&g.views, &out.join("unguided"))?;
+                    let mut c =
+                        consensus::run_with_progress(g, &p, &settings.config(), &mut |s| {
+                            pb.set_message(s.to_string())
+                        })?;
+                    let path = out.join("consensus.safetensors");
+                    consensus_file::write(&path, &c)?;
+                    c.summary.peak_rss_bytes = geoid_cli::inputs::peak_rss_bytes();
+                    consensus_file::write_summary(&path, &c.summary)?;
+                    pb.finish_and_clear();
+                    Ok(())
+                },
+            )?;
+        }
+    }
 
+    if roles(Stage::Guided) != Role::Skip {
+        let consensus_path = a.out.join("consensus.safetensors");
+        let guided_key = Fingerprint::new()
+            .str(&consensus_stage_key)
+            .str(&fp_images.hex())
+            .str(&fp_model.hex())
+            .str(&format!("{cfg:?}"))
+            .hex();
+        stages.pass(
+            Stage::Guided,
+            &guided_key,
+            roles(Stage::Guided),
+            &a.subset,
+            &names,
+            &a.images,
+            png,
+            |idx| {
+                let c = consensus_file::read(&consensus_path)?;
+                let mut keep = idx
+                    .iter()
+                    .map(|&i| {
+                        c.views
+                            .iter()
+                            .position(|v| v.name == names[i])
+                            .with_context(|| format!("the consensus has no view `{}`", names[i]))
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                keep.sort_unstable();
+                let c = restrict_consensus(c, &keep);
+                let l = ensure_loaded(&mut loaded, &a.model, &a.images)?;
+                let pb = bar(keep.len() as u64, "guided pass");
+                let (p, _) = l.model.guide(&images, &c, &opts, &cfg, &mut l.noise, |v| {
+                    pb.set_message(format!("guided pass ({})", v.name));
+                    pb.inc(1);
+                })?;
+                pb.finish_and_clear();
+                Ok(p)
+            },
+        )?;
+    }
+
+    if roles(Stage::Evaluation) != Role::Compute {
+        eprintln!(
+            "stage {} done in {}",
+            a.only.map_or("run", Stage::name),
+            a.out.display()
+        );
+        return Ok(());
+    }
     // Evaluation is cheap: always run.
     let t = Instant::now();
     let c = consensus_file::read(&a.out.join("consensus.safetensors"))?;
