@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The Ray tests (crates/geoid-py/tests/test_distributed.py): geoid.distributed on a local Ray
-# cluster of 2 CPUs started by the test, driving this checkout's `geoid` (debug build) with the
-# embedded pixel model. About 2 minutes on the 2-core machine once built.
+# cluster of 2 CPUs started by the test, driving this checkout's `geoid` (the test profile's build) with the
+# embedded pixel model. About a minute on the 2-core machine once built.
 #
 #   bash scripts/test-ray.sh
 #
@@ -17,7 +17,9 @@ venv=${GEOID_RAY_VENV:-$HOME/.cache/geoid/ray-venv}
 "$venv/bin/python" -c 'import ray, numpy, pytest' 2>/dev/null ||
   "$venv/bin/pip" install -q --disable-pip-version-check "ray==2.61.0" numpy pytest
 eval "$(bash scripts/torch-env.sh)"
-cargo build -q -p geoid-cli
+# The test profile's build (opt-level 2, in target/debug/), which scripts/test.sh has just made
+# for the command tests, so that nothing is compiled again here.
+cargo build -q --profile test -p geoid-cli
 wheel=${GEOID_WHEEL:-$(ls target/wheels/geoid-*.whl 2>/dev/null | head -1 || true)}
 if [ -z "$wheel" ]; then
   build_venv=${GEOID_PY_BUILD_VENV:-$HOME/.cache/geoid/py-build}
