@@ -461,16 +461,20 @@ pub fn restrict_consensus(mut c: Consensus, keep: &[usize]) -> Consensus {
             .map(|(_, t)| t)
             .collect()
     }
+    let views = c.views.len();
     c.views = pick(c.views, keep);
     for t in &mut c.targets {
         t.views = pick(std::mem::take(&mut t.views), keep);
     }
     let vis = &mut c.visibility;
     let plane = vis.width * vis.height;
-    vis.depth = keep
-        .iter()
-        .flat_map(|&i| vis.depth[i * plane..(i + 1) * plane].iter().copied())
-        .collect();
+    // Depth maps are sliced only where there is one per view (the reader checks that).
+    if vis.grids.len() == views && vis.depth.len() == plane * views {
+        vis.depth = keep
+            .iter()
+            .flat_map(|&i| vis.depth[i * plane..(i + 1) * plane].iter().copied())
+            .collect();
+    }
     vis.grids = pick(std::mem::take(&mut vis.grids), keep);
     vis.cameras = pick(std::mem::take(&mut vis.cameras), keep);
     c
