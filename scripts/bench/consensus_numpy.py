@@ -1,6 +1,6 @@
 """Phase 2 (voxel consensus, eq. 1-2, targets) in plain NumPy/SciPy: the baseline that
 `geoid consensus` is compared against (issue 17: >= 40x). The same equations as
-`shared/notes/method.md` phase 2, vectorised the way a careful NumPy user would write them:
+`docs/method.md` phase 2, vectorised the way a careful NumPy user would write them:
 
 confidence filter (quantile 0.35 of the pooled confidences) -> median NN distance of a seeded
 sample of 50k query points against the FULL cloud (scipy cKDTree) -> voxels of side 2.5 d~,

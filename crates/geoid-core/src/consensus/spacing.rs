@@ -9,7 +9,11 @@
 
 use rayon::prelude::*;
 
+use super::voxels::Observations;
+use super::ConsensusConfig;
 use crate::consensus::sort::{run_starts, sort_pairs};
+use crate::grid::ViewGrid;
+use crate::rng::hash_str;
 use crate::rng::mix64;
 use crate::stats::median;
 
@@ -284,6 +288,29 @@ fn cell_size(lo: [f64; 3], hi: [f64; 3], n: usize) -> f64 {
     };
     let floor = longest / KEY_MAX as f64;
     (2.0 * spacing).max(floor).max(f64::MIN_POSITIVE)
+}
+
+/// The NN query sample: each point is chosen by a seeded hash of its view's NAME and its pixel,
+/// so the same points are chosen whatever order the views come in.
+pub(super) fn nn_queries(
+    views: &[ViewGrid],
+    obs: &Observations,
+    config: &ConsensusConfig,
+) -> Vec<usize> {
+    let n = obs.len();
+    if n <= config.nn_samples {
+        return (0..n).collect();
+    }
+    let p = config.nn_samples as f64 / n as f64;
+    let limit = (p * u64::MAX as f64) as u64;
+    let salt = mix64(config.seed ^ 0x6e6e_2d71_7565_7279);
+    let view_hash: Vec<u64> = views.iter().map(|v| hash_str(&v.name)).collect();
+    (0..n)
+        .into_par_iter()
+        .filter(|&i| {
+            mix64(view_hash[obs.view[i] as usize] ^ mix64(obs.pixel[i] as u64 ^ salt)) < limit
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -1,5 +1,5 @@
-//! Outlier rejection and weights of the guidance targets (section 3.3, method.md phase 2 steps
-//! 7-8).
+//! Outlier rejection and weights of the guidance targets (section 3.3, `docs/method.md` phase 2
+//! steps 7-8).
 
 /// Default outlier multiple k: a visible pair deviating by more than k sigma gets no target.
 pub const OUTLIER_K: f64 = 3.0;
