@@ -12,13 +12,10 @@ use geoid_core::predictions::Predictions;
 use tch::Tensor;
 
 use crate::error::{Error, Result};
-use crate::pipelines::marigold::{Marigold, MarigoldOptions};
+use crate::pipelines::marigold::{Marigold, MarigoldOptions, MATERIAL_GAMMA};
 use crate::pipelines::noise::{self, NoiseFile};
 use crate::pipelines::pixel::{PixelIid, PREDICTION_CHANNELS};
 use crate::pipelines::rgbx::{Aov, RgbX, RgbXOptions};
-
-/// Marigold stores its material channels as value^(1/2.2); this undoes it.
-pub const MATERIAL_GAMMA: f32 = 2.2;
 
 /// The encoding a predictor takes its photos in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -15,7 +15,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use super::colmap::Pinhole;
+use super::cameras::Pinhole;
 use super::points::Selected;
 use crate::error::Result;
 use crate::geometry::Geometry;

@@ -1,4 +1,4 @@
-//! Exports of a [`Geometry`] that other 3-D tools open: a COLMAP model in both of COLMAP's
+//! Exports of a [`Geometry`](crate::geometry::Geometry) that other 3-D tools open: a COLMAP model in both of COLMAP's
 //! formats (text and binary, plus dense depth maps in COLMAP's `.bin` format) and a binary PLY
 //! point cloud. The per-view material maps go out through [`materials`] (the folders the 3DGS
 //! material pipelines read), [`nerfstudio`] (`transforms.json`) and [`gltf`] (packed textures),
@@ -36,9 +36,8 @@
 //!   curve applied, so pass display-encoded (sRGB) values, e.g. images as
 //!   [`read_image`](crate::io::image::read_image) returns them; grey 128 without colours.
 
-use crate::error::{Error, Result};
-use crate::geometry::Geometry;
-
+mod cameras;
+mod check;
 pub mod colmap;
 mod colmap_bin;
 pub mod gltf;
@@ -54,24 +53,3 @@ mod tests;
 pub use colmap::{write_colmap, ColmapExport, ColmapSummary};
 pub use ply::{write_ply, PlyExport};
 pub use points::{Colors, PointOptions, MAX_POINTS};
-
-/// Shapes, cameras and grids that both exports need.
-pub(crate) fn check_geometry(g: &Geometry) -> Result<()> {
-    if g.num_views() == 0 || g.width == 0 || g.height == 0 {
-        return Err(Error::input(format!(
-            "geometry is empty ({} views of {}x{}): nothing to export",
-            g.num_views(),
-            g.width,
-            g.height
-        )));
-    }
-    g.validate()?;
-    if let Some(v) = g.views.iter().find(|v| !v.is_valid()) {
-        return Err(Error::input(format!(
-            "geometry: view `{}` has an unusable grid map (scale {} x {}, offset {} x {}, image \
-             {}x{})",
-            v.name, v.scale_x, v.scale_y, v.offset_x, v.offset_y, v.image_width, v.image_height
-        )));
-    }
-    Ok(())
-}

@@ -31,9 +31,11 @@ use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::{json, Map as JsonMap, Value};
 
-use super::colmap::{colmap_depth_map, pinholes};
+use super::cameras::pinholes;
+use super::check::check_geometry;
+use super::colmap::colmap_depth_map;
 use super::materials::{modality_on_images, srgb_encoded};
-use super::{check_geometry, write_ply, PointOptions};
+use super::{write_ply, PointOptions};
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::geometry::Geometry;

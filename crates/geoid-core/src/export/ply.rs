@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use super::check_geometry;
+use super::check::check_geometry;
 use super::points::{select_points, PointOptions};
 use crate::error::Result;
 use crate::geometry::Geometry;

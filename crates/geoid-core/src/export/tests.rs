@@ -1,10 +1,12 @@
 //! The COLMAP and PLY exports against hand-computed files and COLMAP's own reader.
 
-use super::colmap::quaternion;
+use super::cameras::quaternion;
 use super::points::{keep, select_points, Selected};
 use super::*;
 use crate::camera::Camera;
+use crate::error::Error;
 use crate::geometry::colmap;
+use crate::geometry::Geometry;
 use crate::grid::ViewGrid;
 use crate::map::Map;
 use crate::stats;

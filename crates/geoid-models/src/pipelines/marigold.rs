@@ -22,6 +22,9 @@ use crate::models::unet::UNet2DConditionModel;
 use crate::models::vae::AutoencoderKL;
 use crate::schedulers::{DdimConfig, DdimScheduler};
 
+/// Marigold stores its material channels as value^(1/2.2); this undoes it.
+pub const MATERIAL_GAMMA: f32 = 2.2;
+
 /// The Hub id of the model the paper uses.
 pub const MARIGOLD_IID_APPEARANCE: &str = "prs-eth/marigold-iid-appearance-v1-1";
 
@@ -413,7 +416,7 @@ impl GuidedModel for MarigoldGuided<'_> {
         let dec = dec.reshape([b, t, 3, s[2], s[3]]);
         let albedo = srgb_to_linear(&dec.select(1, 0));
         let material = dec.select(1, 1);
-        let gamma = f64::from(crate::predict::MATERIAL_GAMMA);
+        let gamma = f64::from(MATERIAL_GAMMA);
         let channel = |c: i64| {
             material
                 .narrow(1, c, 1)

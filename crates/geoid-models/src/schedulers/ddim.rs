@@ -7,7 +7,7 @@ use std::path::Path;
 use serde::Deserialize;
 use tch::{Device, Kind, Tensor};
 
-use super::{BetaSchedule, PredictionType, TimestepSpacing};
+use super::schedule::{BetaSchedule, PredictionType, TimestepSpacing};
 use crate::config::{parse_config, read_json, unsupported};
 use crate::error::{Error, Result};
 

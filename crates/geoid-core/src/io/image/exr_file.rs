@@ -3,7 +3,7 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use super::{check_pixels, check_writable};
+use super::limits::{check_pixels, check_writable};
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
 use crate::map::Map;

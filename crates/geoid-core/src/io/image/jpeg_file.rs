@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use super::check_pixels;
+use super::limits::check_pixels;
 use crate::error::{Error, Result};
 use crate::map::Map;
 

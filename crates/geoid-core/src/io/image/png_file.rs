@@ -5,7 +5,8 @@ use std::fs::File;
 use std::io::BufReader;
 use std::path::Path;
 
-use super::{check_pixels, check_writable, linear_to_srgb};
+use super::limits::{check_pixels, check_writable};
+use super::srgb::linear_to_srgb;
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
 use crate::map::Map;

@@ -8,9 +8,9 @@ use std::collections::BTreeMap;
 use tch::{nn, Kind, Tensor};
 
 use super::block::{Block, BlockConfig};
+use super::config::VggtConfig;
 use super::dino::DinoV2;
 use super::rope::{frame_positions, RopeTables};
-use super::VggtConfig;
 use crate::error::Result;
 
 /// ImageNet mean and std (`_RESNET_MEAN`, `_RESNET_STD`).

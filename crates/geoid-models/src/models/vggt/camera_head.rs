@@ -7,7 +7,7 @@
 use tch::{nn, nn::Module, Tensor};
 
 use super::block::{Block, BlockConfig, Mlp};
-use super::VggtConfig;
+use super::config::VggtConfig;
 use crate::error::Result;
 use crate::nn::{layer_norm, linear};
 

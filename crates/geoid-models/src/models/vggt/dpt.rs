@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 
 use tch::{nn, nn::Module, Kind, Tensor};
 
-use super::DptConfig;
+use super::config::DptConfig;
 use crate::error::{Error, Result};
 use crate::nn::{conv2d, layer_norm};
 
