@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 USE = re.compile(r"^\s*(pub(\([^)]*\))?\s+)?use\s+([^;]+);", re.S | re.M)
-INLINE = re.compile(r"\b((?:crate|super|self)(?:::\w+)+)")
+INLINE = re.compile(r"(?<![\w:])(\w+(?:::\w+)+)")
 
 
 def module_files(src: Path, skip: Path = None) -> dict:
@@ -25,6 +25,9 @@ def module_files(src: Path, skip: Path = None) -> dict:
         if skip and skip in f.parents:
             continue
         rel = f.relative_to(src).with_suffix("").parts
+        if rel[-1] == "main" and (f.parent / "lib.rs").exists():
+            # The binary beside a library: a crate root of its own, using the library by name.
+            continue
         if rel[-1] in ("mod", "lib", "main"):
             rel = rel[:-1]
         mods[tuple(rel)] = f

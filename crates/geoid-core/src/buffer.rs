@@ -14,7 +14,8 @@ use std::sync::Arc;
 ///
 /// # Safety
 /// `values` must return the same slice (address and length) on every call, and nothing may write
-/// to that memory while the source is alive.
+/// to that memory while the source is alive. A lender that cannot enforce the second rule itself
+/// (the Python package's NumPy arrays) hands it on to its caller and says so where it lends.
 pub unsafe trait Lender: Send + Sync {
     /// The lent values.
     fn values(&self) -> &[f32];

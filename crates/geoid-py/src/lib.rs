@@ -238,7 +238,9 @@ impl Geometry {
                     .collect(),
             };
             inner.validate().map_err(py_err)?;
-            Ok(Geometry { inner })
+            Ok(Geometry {
+                inner: inner.into_shared(),
+            })
         })
     }
 
@@ -407,6 +409,8 @@ impl Predictions {
             }
             views = Some(s);
             size = (w, h);
+            // Shared first, so that the per-view parts of a copied array are not copied again.
+            let data = data.into_shared();
             let per = h * w * c;
             out[m.index()] = Some(
                 (0..s)
@@ -499,7 +503,16 @@ impl Consensus {
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         py.detach(|| {
-            let inner = consensus_file::read(&path).map_err(py_err)?;
+            let mut inner = consensus_file::read(&path).map_err(py_err)?;
+            // The file holds the counts; the run's seconds and peak memory are in the `.json`
+            // beside it, when it is there (so that a loaded consensus saved again keeps them).
+            let measured = std::fs::read_to_string(consensus_file::summary_path(&path))
+                .ok()
+                .and_then(|t| serde_json::from_str::<consensus::Summary>(&t).ok());
+            if let Some(m) = measured {
+                inner.summary.seconds = m.seconds;
+                inner.summary.peak_rss_bytes = m.peak_rss_bytes;
+            }
             Ok(Consensus { inner })
         })
     }

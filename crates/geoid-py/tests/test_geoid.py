@@ -29,6 +29,14 @@ def test_consensus_file_equals_the_clis(scene, tmp_path):
     assert json.loads(ma["summary"])["seconds"]["consensus"] == 0.0
     assert json.loads((tmp_path / "cli.json").read_text())["seconds"]["consensus"] > 0.0
     assert len(c) == json.loads((tmp_path / "cli.json").read_text())["voxels"]
+    # A loaded consensus takes the run's measurements from the .json beside it, and saving it
+    # again keeps them.
+    loaded = geoid.Consensus.load(tmp_path / "cli.safetensors")
+    cli_summary = json.loads((tmp_path / "cli.json").read_text())
+    assert loaded.summary["seconds"] == cli_summary["seconds"]
+    loaded.save(tmp_path / "again.safetensors")
+    assert json.loads((tmp_path / "again.json").read_text())["seconds"] == cli_summary["seconds"]
+    assert (tmp_path / "again.safetensors").read_bytes() == (tmp_path / "cli.safetensors").read_bytes()
 
 
 def test_arrays_in_equal_the_file(scene):

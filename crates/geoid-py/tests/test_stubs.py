@@ -23,7 +23,7 @@ def test_the_stubs_list_what_the_compiled_module_has(tmp_path):
 def test_the_wrappers_type_check_against_the_stubs(tmp_path):
     out = mypy(tmp_path, "mypy", "--no-incremental", "-p", "geoid")
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "Success: no issues found in 3 source files" in out.stdout
+    assert "Success: no issues found" in out.stdout
 
 
 def test_the_extension_is_built_for_the_stable_abi():

@@ -113,8 +113,7 @@ fn remove_stale_temps(path: &Path) {
         let Some(pid) = name
             .strip_prefix(&prefix)
             .and_then(|r| r.strip_suffix(".tmp"))
-            .and_then(|r| r.split('.').next())
-            .and_then(|p| p.parse::<u32>().ok())
+            .and_then(writer_pid)
         else {
             continue;
         };
@@ -122,6 +121,25 @@ fn remove_stale_temps(path: &Path) {
             let _ = fs::remove_file(e.path());
         }
     }
+}
+
+/// The writer's PID in what lies between `.NAME.` and `.tmp` of a temp file of NAME: `PID.RANDOM`
+/// (tempfile's six letters or digits), or the older `PID`. Anything else is another file's temp
+/// (`.frame.0042.exr.PID.RANDOM.tmp` is `frame.0042.exr`'s, not `frame`'s) and is left alone.
+fn writer_pid(rest: &str) -> Option<u32> {
+    let pid = match rest.split_once('.') {
+        None => rest,
+        Some((pid, random))
+            if random.len() == 6 && random.chars().all(|c| c.is_ascii_alphanumeric()) =>
+        {
+            pid
+        }
+        Some(_) => return None,
+    };
+    pid.bytes()
+        .all(|b| b.is_ascii_digit())
+        .then(|| pid.parse().ok())
+        .flatten()
 }
 
 #[cfg(test)]
@@ -136,13 +154,21 @@ mod tests {
         let dead = dir.path().join(".a.bin.4294967295.Ab3xYz.tmp");
         let live = dir.path().join(".a.bin.1.Ab3xYz.tmp");
         let other = dir.path().join(".b.bin.4294967295.Ab3xYz.tmp");
-        for f in [&dead, &live, &other] {
+        let old_dead = dir.path().join(".a.bin.4294967295.tmp");
+        // A live write of `a.bin.0042.exr` beside: its temp is not `a.bin`'s, though its name
+        // starts with `.a.bin.` and a number.
+        let longer = dir.path().join(".a.bin.0042.exr.4294967295.Ab3xYz.tmp");
+        for f in [&dead, &live, &other, &old_dead, &longer] {
             fs::write(f, b"partial").unwrap();
         }
         write_bytes_atomic(&p, b"new").unwrap();
         assert_eq!(fs::read(&p).unwrap(), b"new");
         assert!(!dead.exists(), "a dead writer's temp file is left");
-        assert!(live.exists() && other.exists());
+        assert!(
+            !old_dead.exists(),
+            "a dead writer's temp of the older naming is left"
+        );
+        assert!(live.exists() && other.exists() && longer.exists());
     }
 
     #[test]

@@ -17,7 +17,9 @@ content and mismatched inputs. Arrays must be float32 (other dtypes are refused 
 
 C-contiguous arrays are used in place, not copied (``copy=None``, the default, as
 ``torch.from_numpy`` shares memory): the geometry or predictions then read your array's memory
-for as long as they live, so don't write to it meanwhile. Other layouts are copied once in C
+for as long as they live - and a consensus made from a geometry keeps its depth array for
+evaluation - so don't write to them meanwhile (writing while geoid works, from another thread,
+is a data race). Other layouts are copied once in C
 order; ``copy=True`` always copies, ``copy=False`` refuses an array that would need a copy.
 Cameras (a few numbers per view) are always copied. The work runs with the GIL released.
 """
@@ -279,7 +281,9 @@ class Consensus:
 
     @property
     def summary(self) -> dict:
-        """Counts, voxel size and seconds per stage (the ``.json`` summary)."""
+        """Counts, voxel size and seconds per stage (the ``.json`` summary). A loaded consensus
+        takes its seconds and peak memory from the ``.json`` beside the file (the file itself
+        holds only what was computed); they are zero when that file is missing."""
         return json.loads(self._c.summary_json)
 
     @property

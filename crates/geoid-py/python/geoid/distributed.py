@@ -34,6 +34,7 @@ run``. Progress goes to stderr, and a JSON summary per scene to stdout.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import shutil
@@ -220,7 +221,8 @@ def run_scenes(
     or a new local one of ``num_cpus``) and returns a summary per scene: whether it finished,
     the first error, the seconds of every task and the scene's consistency table."""
     try:
-        import ray
+        # Typed as Any: Ray is optional, and its stubs are not what this module is checked against.
+        ray: Any = importlib.import_module("ray")
     except ImportError as e:
         raise ImportError("geoid.distributed needs Ray: pip install 'geoid[ray]'") from e
     exe = geoid_command(geoid)
