@@ -102,9 +102,9 @@ def main() -> int:
     return 1 if found else 0
 
 
-def check(targets: list, crate: Path) -> int:
+def check(crate_roots: list, crate: Path) -> int:
     found = 0
-    for name, src, skip in targets:
+    for name, src, skip in crate_roots:
         mods = module_files(src, skip)
         text = {m: without_tests(f.read_text()) for m, f in mods.items()}
         # Re-exports: (module, name) -> absolute path of what it names.
@@ -128,7 +128,7 @@ def check(targets: list, crate: Path) -> int:
 
         uses = {}
         for m, t in text.items():
-            targets = set()
+            used = set()
             paths = [p for u in USE.finditer(t) for p in expand(u.group(3))]
             paths += INLINE.findall(t)
             for p in paths:
@@ -139,8 +139,8 @@ def check(targets: list, crate: Path) -> int:
                     continue
                 o = owner(absolute(p, m))
                 if o and o != m:
-                    targets.add(o)
-            uses[m] = targets
+                    used.add(o)
+            uses[m] = used
         pairs = sorted({tuple(sorted((a, b))) for a, ts in uses.items() for b in ts if a in uses.get(b, ())})
         for a, b in pairs:
             print(f"{name}: {mods[a].relative_to(crate)} <-> {mods[b].relative_to(crate)}")

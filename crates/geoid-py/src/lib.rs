@@ -60,10 +60,10 @@ struct NumpyLender {
     len: usize,
 }
 
-// SAFETY: the array's buffer is neither freed nor reallocated while `_array` holds a reference
-// (NumPy refuses to resize an array that other objects reference), and `ptr` is its aligned,
-// C-contiguous data. Writes to it from Python while geoid reads are the caller's to avoid, as
-// documented on the Python side (as for `torch.from_numpy`).
+// SAFETY: the array's buffer lives while `_array` holds a reference (NumPy's `resize` refuses an
+// array that others reference, unless told `refcheck=False`), and `ptr` is its aligned,
+// C-contiguous data. Not writing to it while geoid holds it is the caller's part of the
+// `Lender` contract, as documented on the Python side (as for `torch.from_numpy`).
 unsafe impl Lender for NumpyLender {
     fn values(&self) -> &[f32] {
         // SAFETY: as above.

@@ -38,8 +38,9 @@ use visibility::VisibilityMaps;
 use voxels::{split_heldout, voxelize};
 
 /// Runs phase 2. `predictions` must already be matched to the geometry's views
-/// ([`Predictions::matched_to`]). The geometry is consumed: its points are dropped once the
-/// observations are drawn from them, which keeps peak memory down at 100+ views.
+/// ([`Predictions::matched_to`]). The geometry is consumed: its points are dropped (or, when
+/// lent, released to their lender) once the observations are drawn from them, which keeps peak
+/// memory down at 100+ views; its depth maps stay in the result for eq. 2 at evaluation.
 pub fn run(
     geometry: Geometry,
     predictions: &Predictions,
