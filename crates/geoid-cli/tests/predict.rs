@@ -12,7 +12,7 @@ use geoid_core::io::image::{write_png, PngBits};
 use geoid_core::io::safetensors::{SafetensorsWriter, TensorData};
 use geoid_core::map::Map;
 use geoid_core::predictions::{folder, Modality};
-use geoid_models::pipelines::noise::seeded;
+use geoid_models::noise::seeded;
 
 /// Three smooth colour images, 30 x 22 (`mixed`: the second 22 x 30).
 fn images(dir: &Path, mixed: bool) -> PathBuf {

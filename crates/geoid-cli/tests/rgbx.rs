@@ -141,7 +141,7 @@ fn model_mismatches_are_named() {
 #[test]
 fn noise_from_a_file_holds_one_slice_per_modality() {
     use geoid_core::io::safetensors::{SafetensorsWriter, TensorData};
-    use geoid_models::pipelines::noise::seeded;
+    use geoid_models::noise::seeded;
     let d = tempfile::tempdir().unwrap();
     let model = scene(d.path());
     let images = d.path().join("images");

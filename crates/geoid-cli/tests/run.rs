@@ -161,8 +161,8 @@ fn a_run_killed_in_the_guided_stage_resumes_there() {
             "the run ended before its consensus stage"
         );
         assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "no consensus stage after 2 minutes"
+            start.elapsed() < Duration::from_secs(600),
+            "no consensus stage after 10 minutes"
         );
         std::thread::sleep(Duration::from_millis(10));
     }

@@ -17,6 +17,7 @@ pub mod guidance;
 pub mod io;
 pub mod map;
 pub mod predictions;
+pub mod predictors;
 pub mod rng;
 pub mod scene;
 pub mod stats;

@@ -4,19 +4,16 @@
 
 use geoid_core::consensus::Consensus;
 use geoid_core::grid::{Affine2, ViewGrid};
-use geoid_core::map::Map;
-use geoid_core::predictions::{Modality, Predictions};
+use geoid_core::predictions::Modality;
 use tch::Device;
 
 use crate::error::{Error, Result};
 use crate::guidance::{guided_sample, GuidanceConfig, StepLog, ViewTargets};
-use crate::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions};
-use crate::pipelines::pixel::{PixelGuided, PixelIid};
-use crate::pipelines::rgbx::{RgbX, RgbXGuided, RgbXOptions};
+use crate::io::{image_tensor, PhotoEncoding};
 use crate::predict::{
-    all_three, image_tensor, marigold_maps, pixel_maps, push_three, rgbx_noise, to_map,
-    whole_image_grid, AovMaps, InputImage, NoiseSource, PhotoEncoding, PixelOptions, PredictOutput,
+    noise_shape, whole_image_grid, AovMaps, InputImage, NoiseSource, PredictOutput, Run,
 };
+use crate::predictor::model::{Guided, IntrinsicModel, PredictorOptions};
 
 /// The targets of view `view` (consensus order) for each modality in [`Modality::ALL`] order,
 /// moved from the view's prediction grid to the processing grid `grid` of its image (absent
@@ -116,145 +113,63 @@ fn consensus_image<'a>(
 }
 
 fn target_counts(targets: &[ViewTargets]) -> [usize; 3] {
-    [0, 1, 2].map(|i| targets[i].len() as usize)
+    Modality::ALL.map(|m| targets[m.index()].len() as usize)
 }
 
-/// The results of a predictor that guides all three modalities in one pass, view by view.
-#[derive(Default)]
-struct Joint {
-    views: Vec<ViewGrid>,
-    maps: [Vec<Map>; 3],
-    logs: Vec<GuidedView>,
-}
-
-impl Joint {
-    fn push(
-        &mut self,
-        img: &InputImage,
-        image: &tch::Tensor,
-        maps: [Map; 3],
-        targets: &[ViewTargets],
-        log: Vec<StepLog>,
-        progress: &mut impl FnMut(&GuidedView),
-    ) {
-        push_three(&mut self.maps, maps);
-        self.views.push(whole_image_grid(&img.name, image));
-        let done = GuidedView {
-            name: img.name.clone(),
-            targets: target_counts(targets),
-            passes: vec![GuidedPass {
-                label: "joint".into(),
-                log,
-            }],
-        };
-        progress(&done);
-        self.logs.push(done);
-    }
-
-    fn finish(self) -> (Predictions, Vec<GuidedView>) {
-        (all_three(self.views, self.maps), self.logs)
-    }
-}
-
-/// Runs the guided pass of Marigold on every view of the consensus, in its order, each with
-/// the image of the same name from `images` (extra images are ignored), one view at a time;
-/// `progress` is called after each.
-pub fn guide_marigold(
-    model: &Marigold,
+/// The guided pass over every view of the consensus, in its order, each with the image of
+/// the same name from `images` (extra images are ignored), one view at a time: every pass of
+/// the model, guided by its outputs' targets (a pass with an output that has no consensus,
+/// like RGB<->X's normal, runs unguided from the same noise `geoid predict` draws).
+/// `progress` is called after each view.
+pub fn guide(
+    model: &dyn IntrinsicModel,
     images: &[InputImage],
     consensus: &Consensus,
-    opts: &MarigoldOptions,
-    cfg: &GuidanceConfig,
-    noise: &mut NoiseSource,
-    mut progress: impl FnMut(&GuidedView),
-) -> Result<(Predictions, Vec<GuidedView>)> {
-    let steps = opts.steps.unwrap_or(model.default_steps);
-    let scheduler = model.scheduler(steps)?;
-    let resolution = model.resolution(opts);
-    let mut joint = Joint::default();
-    for vi in 0..consensus.views.len() {
-        let (img, image) = consensus_image(consensus, vi, images, PhotoEncoding::Display)?;
-        let s = image.size();
-        let (image_latent, grid) = model.image_latents(&image, resolution, 1)?;
-        let targets = vec![view_targets(
-            consensus,
-            vi,
-            grid.resized,
-            image_latent.device(),
-        )?];
-        let shape = [model.prediction_channels(), grid.latent.0, grid.latent.1];
-        // In the model's precision, as the unguided pass has it.
-        let x_t = noise
-            .draw(&img.name, 1, &shape)?
-            .to_device(image_latent.device())
-            .to_kind(model.kind());
-        let guided = MarigoldGuided {
-            model,
-            image_latent,
-        };
-        let (latent, log) = guided_sample(&guided, &scheduler, &x_t, &targets, cfg)?;
-        let decoded = tch::no_grad(|| model.decode(&latent));
-        let out = model.finish(decoded, grid, 1, 1, (s[2], s[3]))?;
-        joint.push(
-            img,
-            &image,
-            marigold_maps(&out.prediction)?,
-            &targets[0],
-            log,
-            &mut progress,
-        );
-    }
-    Ok(joint.finish())
-}
-
-/// Runs RGB<->X over every view of the consensus, in its order: one pass per AOV in `opts`,
-/// guided by that modality's targets (albedo, roughness, metallicity; normal and irradiance
-/// have no consensus and run unguided, from the same noise as `geoid predict` draws).
-pub fn guide_rgbx(
-    model: &RgbX,
-    images: &[InputImage],
-    consensus: &Consensus,
-    opts: &RgbXOptions,
+    opts: &PredictorOptions,
     cfg: &GuidanceConfig,
     noise: &mut NoiseSource,
     mut progress: impl FnMut(&GuidedView),
 ) -> Result<(PredictOutput, Vec<GuidedView>)> {
-    let scheduler = model.scheduler(opts.steps)?;
+    let run = Run::new(model, opts)?;
     let mut views = Vec::new();
     let mut maps = AovMaps::default();
     let mut logs = Vec::new();
     for vi in 0..consensus.views.len() {
-        let (img, image) = consensus_image(consensus, vi, images, PhotoEncoding::Linear)?;
+        let (img, image) = consensus_image(consensus, vi, images, model.encoding())?;
         let s = image.size();
-        let (image_latent, grid) = model.image_latents(&image, opts.resolution)?;
-        let all = view_targets(consensus, vi, grid.resized, image_latent.device())?;
-        let shape = [model.latent_channels(), grid.latent.0, grid.latent.1];
-        let start = rgbx_noise(noise, &img.name, &shape)?.to_device(image_latent.device());
+        let prepared = model.prepare(&image, run.resolution, run.batch)?;
+        let device = prepared.condition.device();
+        let all = view_targets(consensus, vi, prepared.grid.resized, device)?;
+        let shape = noise_shape(model, prepared.grid.latent);
+        let drawn = [noise
+            .draw(&img.name, model.noise_draws(1), &shape)?
+            .to_device(device)];
         let mut passes = Vec::new();
-        for &aov in &opts.aovs {
-            let x_t = start
-                .get(aov.index() as i64)
-                .unsqueeze(0)
-                .to_kind(model.kind());
-            let latent = match aov.modality() {
-                Some(m) => {
-                    let guided = RgbXGuided {
-                        model,
-                        image_latent: image_latent.shallow_clone(),
-                        aov,
-                    };
-                    let targets = vec![vec![all[m.index()].shallow_clone()]];
-                    let (latent, log) = guided_sample(&guided, &scheduler, &x_t, &targets, cfg)?;
+        for pass in &run.passes {
+            // In the model's precision, as the unguided pass has it.
+            let x_t = pass.start(&drawn).to_kind(model.precision());
+            let latent = match pass.guided_by() {
+                Some(modalities) => {
+                    let targets = vec![modalities
+                        .iter()
+                        .map(|m| all[m.index()].shallow_clone())
+                        .collect()];
+                    let guided = Guided::new(model, &prepared.condition, pass);
+                    let (latent, log) =
+                        guided_sample(&guided, &run.scheduler, &x_t, &targets, cfg)?;
                     passes.push(GuidedPass {
-                        label: aov.name().into(),
+                        label: pass.label.into(),
                         log,
                     });
-                    latent
+                    latent.detach()
                 }
-                None => model.sample(&image_latent, &x_t, aov, &scheduler)?,
+                None => {
+                    tch::no_grad(|| model.sample(&prepared, &x_t, pass, &run.scheduler, run.batch))?
+                }
             };
-            let out = model.finish(&tch::no_grad(|| model.decode(&latent, aov)), (s[2], s[3]))?;
-            maps.push(aov, to_map(&out.get(0))?);
+            let per_view =
+                tch::no_grad(|| model.maps(&latent, pass, &prepared, 1, (s[2], s[3]), run.batch))?;
+            maps.push_views(pass, per_view);
         }
         views.push(whole_image_grid(&img.name, &image));
         let done = GuidedView {
@@ -265,52 +180,7 @@ pub fn guide_rgbx(
         progress(&done);
         logs.push(done);
     }
-    Ok((maps.into_output(views, &opts.aovs), logs))
-}
-
-/// Runs the guided pass of the pixel model on every view of the consensus, one view at a
-/// time, as [`guide_marigold`] does: one pass over the three modalities' targets.
-pub fn guide_pixel(
-    model: &PixelIid,
-    images: &[InputImage],
-    consensus: &Consensus,
-    opts: &PixelOptions,
-    cfg: &GuidanceConfig,
-    noise: &mut NoiseSource,
-    mut progress: impl FnMut(&GuidedView),
-) -> Result<(Predictions, Vec<GuidedView>)> {
-    let scheduler = model.scheduler(opts.steps)?;
-    let mut joint = Joint::default();
-    for vi in 0..consensus.views.len() {
-        let (img, image) = consensus_image(consensus, vi, images, PhotoEncoding::Display)?;
-        let s = image.size();
-        let (input, grid) = model.image_input(&image, opts.resolution)?;
-        let targets = vec![view_targets(consensus, vi, grid.resized, input.device())?];
-        let (ph, pw) = grid.padded();
-        let x_t = noise
-            .draw(
-                &img.name,
-                1,
-                &[crate::pipelines::pixel::PREDICTION_CHANNELS, ph, pw],
-            )?
-            .to_device(input.device())
-            .to_kind(model.kind());
-        let guided = PixelGuided {
-            model,
-            image: input,
-        };
-        let (x, log) = guided_sample(&guided, &scheduler, &x_t, &targets, cfg)?;
-        let out = model.finish(&model.decode(&x.detach()), grid, (s[2], s[3]))?;
-        joint.push(
-            img,
-            &image,
-            pixel_maps(&out.get(0))?,
-            &targets[0],
-            log,
-            &mut progress,
-        );
-    }
-    Ok(joint.finish())
+    Ok((maps.into_output(views, &run.outputs()), logs))
 }
 
 #[cfg(test)]

@@ -23,13 +23,15 @@ use geoid_models::guidance::sampler::{loss_and_grad, loss_at};
 use geoid_models::guidance::{
     guided_sample, GuidanceConfig, LatentOptimizer, OptimizerKind, ViewTargets,
 };
-use geoid_models::pipelines::marigold::{Marigold, MarigoldGuided};
+use geoid_models::pipelines::marigold::Marigold;
+use geoid_models::predictor::{Guided, Pass};
 use tch::{Device, Kind, Tensor};
 
 struct Setup {
     _dir: tempfile::TempDir,
     model: Marigold,
     o: HashMap<String, Tensor>,
+    pass: Pass,
 }
 
 fn setup() -> Setup {
@@ -43,6 +45,7 @@ fn setup() -> Setup {
         _dir: dir,
         model,
         o,
+        pass: Pass::joint(),
     }
 }
 
@@ -53,11 +56,8 @@ impl Setup {
             .unwrap_or_else(|| panic!("oracle has no {name}"))
     }
 
-    fn guided(&self) -> MarigoldGuided<'_> {
-        MarigoldGuided {
-            model: &self.model,
-            image_latent: self.get("image_latent").shallow_clone(),
-        }
+    fn guided(&self) -> Guided<'_> {
+        Guided::new(&self.model, self.get("image_latent"), &self.pass)
     }
 
     fn targets(&self) -> Vec<Vec<ViewTargets>> {

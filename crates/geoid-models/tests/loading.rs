@@ -11,6 +11,7 @@ use common::fixture;
 use geoid_models::device::Precision;
 use geoid_models::hub;
 use geoid_models::pipelines::components;
+use geoid_models::predictor::Checkpoint;
 use geoid_models::weights;
 use tch::{Device, Kind, Tensor};
 
@@ -322,14 +323,14 @@ fn the_sd2_tokenizer_pair_pads_with_the_special_tokens_map() {
     common::copy_dir(&common::rgbx_fixture().join("model/tokenizer"), dir.path());
     let config = dir.path().join("tokenizer_config.json");
     edit_json(&config, &[("pad_token", "<|endoftext|>".into())]);
-    let tok = geoid_models::pipelines::tokenizer::ClipTokenizer::from_dir(dir.path()).unwrap();
+    let tok = geoid_models::text::tokenizer::ClipTokenizer::from_dir(dir.path()).unwrap();
     assert_eq!(tok.pad, 49407);
     std::fs::write(
         dir.path().join("special_tokens_map.json"),
         r#"{"bos_token": {"content": "<|startoftext|>"}, "pad_token": "!"}"#,
     )
     .unwrap();
-    let tok = geoid_models::pipelines::tokenizer::ClipTokenizer::from_dir(dir.path()).unwrap();
+    let tok = geoid_models::text::tokenizer::ClipTokenizer::from_dir(dir.path()).unwrap();
     assert_eq!((tok.bos, tok.pad), (49406, 0));
     // The fixture's ids were made by transformers with "!" padding.
     let o: std::collections::HashMap<String, Tensor> =

@@ -20,10 +20,11 @@ use std::collections::HashMap;
 use common::{assert_range_ulps, fixture, get, max_abs, model_copy, read_oracle, U};
 
 use geoid_models::device::Precision;
+use geoid_models::pipelines::components;
 use geoid_models::pipelines::marigold::{Marigold, MarigoldOptions};
-use geoid_models::pipelines::tokenizer::ClipTokenizer;
-use geoid_models::pipelines::{components, text_cache};
 use geoid_models::schedulers::{DdimConfig, DdimScheduler};
+use geoid_models::text::prompts;
+use geoid_models::text::tokenizer::ClipTokenizer;
 use tch::{Device, Tensor};
 
 /// One call of a tiny network, in u of the output's range (module docs).
@@ -209,7 +210,7 @@ fn whole_pipeline_matches_diffusers() {
     let cache = model
         .path()
         .join("text_encoder")
-        .join(text_cache::cache_file("empty"));
+        .join(prompts::cache_file("empty"));
     assert!(cache.is_file());
     let again = Marigold::load(model.path(), Device::Cpu, Precision::F32, None).unwrap();
     let out2 = again

@@ -4,8 +4,9 @@
 use geoid_models::device::Precision;
 use geoid_models::guidance::{guided_sample, GuidanceConfig, ViewTargets};
 use geoid_models::pipelines::pixel::{
-    embedded_root, linear_maps, PixelGuided, PixelIid, DEFAULT_RESOLUTION, DEFAULT_STEPS,
+    embedded_root, linear_maps, PixelIid, DEFAULT_RESOLUTION, DEFAULT_STEPS,
 };
+use geoid_models::predictor::{Guided, Pass};
 use geoid_models::training::dataset::{Dataset, Split};
 use geoid_models::training::{train, TrainConfig};
 use tch::{Device, Kind, Tensor};
@@ -115,10 +116,8 @@ fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
         ViewTargets::new(&pixels, &vec![0.2f32; t], &vec![1.0; t], Device::Cpu).unwrap(),
         ViewTargets::new(&pixels, &vec![0.9f32; t], &vec![1.0; t], Device::Cpu).unwrap(),
     ]];
-    let guided_model = PixelGuided {
-        model: &model,
-        image: input.shallow_clone(),
-    };
+    let pass = Pass::joint();
+    let guided_model = Guided::new(&model, &input, &pass);
     let scheduler = model.scheduler(10).unwrap();
     let x = model.sample(&input, &noise, &scheduler).unwrap();
     let cfg = GuidanceConfig::paper(0.3);

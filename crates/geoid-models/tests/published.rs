@@ -24,7 +24,7 @@ use geoid_models::device::Precision;
 use geoid_models::pipelines::components;
 use geoid_models::pipelines::marigold::{Marigold, MarigoldOptions};
 use geoid_models::pipelines::rgbx::{Aov, RgbX};
-use geoid_models::pipelines::tokenizer::ClipTokenizer;
+use geoid_models::text::tokenizer::ClipTokenizer;
 use tch::{Device, Kind, Tensor};
 
 const UNET_ULPS: f64 = 6000.0;

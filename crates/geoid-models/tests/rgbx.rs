@@ -14,9 +14,10 @@ use geoid_models::device::Precision;
 use geoid_models::guidance::sampler::loss_and_grad;
 use geoid_models::guidance::ViewTargets;
 use geoid_models::pipelines::components;
-use geoid_models::pipelines::rgbx::{scheduler_config, Aov, RgbX, RgbXGuided};
-use geoid_models::pipelines::tokenizer::ClipTokenizer;
+use geoid_models::pipelines::rgbx::{scheduler_config, Aov, RgbX};
+use geoid_models::predictor::{Guided, Pass};
 use geoid_models::schedulers::{DdimScheduler, TimestepSpacing};
+use geoid_models::text::tokenizer::ClipTokenizer;
 use tch::{Device, Tensor};
 
 /// One call of a tiny network, in u of the output's range: as in `parity.rs` (K <= 576, ~30
@@ -155,11 +156,9 @@ fn guidance_gradients_match_torch_autograd() {
             value: k("value"),
             weight: k("weight"),
         }]];
-        let guided = RgbXGuided {
-            model: &m,
-            image_latent: get(&o, "a.image_latent").shallow_clone(),
-            aov,
-        };
+        let pass = Pass::of(aov);
+        let image_latent = get(&o, "a.image_latent").shallow_clone();
+        let guided = Guided::new(&m, &image_latent, &pass);
         let (loss, grad, _) =
             loss_and_grad(&guided, &scheduler, &k("x_t"), t, &targets, true).unwrap();
         let want = f64::try_from(k("loss").get(0)).unwrap();

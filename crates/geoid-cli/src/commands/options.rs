@@ -3,19 +3,44 @@
 //! shown by both binaries).
 
 use geoid_core::guidance::GUIDE_FROM;
+use geoid_core::predictors::PredictorKind;
 
-/// The predictors.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum Model {
-    /// Marigold IID Appearance v1.1 (prs-eth/marigold-iid-appearance-v1-1): albedo, roughness
-    /// and metallicity from one pass.
-    #[value(alias = "marigold")]
-    MarigoldIidAppearance,
-    /// RGB<->X (zheng95z/rgb-to-x): one text-conditioned pass per modality (--modalities).
-    Rgbx,
-    /// geoid's small pixel-space model (2 M parameters, 96 px), trained on procedural renders
-    /// and embedded in the binary: the whole method with no download, in seconds on a CPU.
-    Pixel,
+/// A predictor on the command line: its name or alias from geoid-core's list, with that
+/// list's help line, so neither binary repeats the list.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Model(pub PredictorKind);
+
+impl Model {
+    /// The predictor chosen.
+    pub fn kind(self) -> PredictorKind {
+        self.0
+    }
+}
+
+/// [`PredictorKind::ALL`] as command-line values.
+const MODELS: [Model; PredictorKind::ALL.len()] = {
+    let mut out = [Model(PredictorKind::ALL[0]); PredictorKind::ALL.len()];
+    let mut i = 1;
+    while i < out.len() {
+        out[i] = Model(PredictorKind::ALL[i]);
+        i += 1;
+    }
+    out
+};
+
+impl clap::ValueEnum for Model {
+    fn value_variants<'a>() -> &'a [Self] {
+        &MODELS
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        let k = self.0;
+        Some(
+            clap::builder::PossibleValue::new(k.name())
+                .aliases(k.aliases().iter().copied())
+                .help(k.about()),
+        )
+    }
 }
 
 /// The latent update.

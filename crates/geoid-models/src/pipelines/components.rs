@@ -87,7 +87,7 @@ pub fn add_tokenizer_files(files: &mut ModelFiles) {
             "tokenizer/tokenizer.json".into(),
         ]));
     }
-    for f in crate::pipelines::tokenizer::SETTINGS_FILES {
+    for f in crate::text::tokenizer::SETTINGS_FILES {
         files.optional.push(format!("tokenizer/{f}"));
     }
 }

@@ -6,27 +6,24 @@
 
 use std::path::{Path, PathBuf};
 
+use geoid_core::predictors::MARIGOLD_IID_APPEARANCE;
 use serde::Deserialize;
 use tch::{Device, Kind, Tensor};
 
 use super::components::{self, Loaded};
-use super::image_ops::{
-    check_images, processing_size, resize_bilinear, srgb_to_linear, to_network_input, unpad,
-};
-use super::text_cache::empty_prompt_embedding;
 use crate::device::Precision;
 use crate::error::{Error, Result};
-use crate::guidance::GuidedModel;
 use crate::hub::ModelFiles;
 use crate::models::unet::UNet2DConditionModel;
 use crate::models::vae::AutoencoderKL;
+use crate::processing::{
+    check_images, processing_size, resize_bilinear, to_network_input, unpad, ProcessingGrid,
+};
 use crate::schedulers::{DdimConfig, DdimScheduler};
+use crate::text::prompts::empty_prompt_embedding;
 
 /// Marigold stores its material channels as value^(1/2.2); this undoes it.
 pub const MATERIAL_GAMMA: f32 = 2.2;
-
-/// The Hub id of the model the paper uses.
-pub const MARIGOLD_IID_APPEARANCE: &str = "prs-eth/marigold-iid-appearance-v1-1";
 
 /// Latent channels per target (the VAE's latent width).
 const TARGET_CHANNELS: i64 = 4;
@@ -57,17 +54,6 @@ pub struct MarigoldOptions {
     pub ensemble: usize,
     /// Images (x members) through the UNet at once.
     pub batch_size: usize,
-}
-
-/// The grid a batch of images is processed on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ProcessingGrid {
-    /// Resized size (H, W) before padding.
-    pub resized: (i64, i64),
-    /// Padding (bottom, right) to a multiple of the VAE factor.
-    pub padding: (i64, i64),
-    /// Latent size (h, w).
-    pub latent: (i64, i64),
 }
 
 /// The pipeline's result for a batch of N images.
@@ -314,6 +300,61 @@ impl Marigold {
         ((img.clamp(-1.0, 1.0) + 1.0) / 2.0).to_kind(Kind::Float)
     }
 
+    /// Checks that `noise` has the shape of `n` images x `e` members on `grid`.
+    pub fn check_noise(&self, noise: &Tensor, n: i64, e: i64, grid: ProcessingGrid) -> Result<()> {
+        let t = self.targets.len() as i64;
+        let want = [n * e, t * TARGET_CHANNELS, grid.latent.0, grid.latent.1];
+        if noise.size() != want {
+            return Err(Error::Input(format!(
+                "initial noise has shape {:?}; this batch needs {want:?}",
+                noise.size()
+            )));
+        }
+        Ok(())
+    }
+
+    /// The sampler from `noise` [B, T*4, h, w] beside `image_latent` [B, 4, h, w], `batch`
+    /// at a time: the final prediction latents.
+    pub fn denoise(
+        &self,
+        image_latent: &Tensor,
+        noise: &Tensor,
+        scheduler: &DdimScheduler,
+        batch: i64,
+    ) -> Result<Tensor> {
+        tch::no_grad(|| {
+            let m = noise.size()[0];
+            let noise = noise.to_device(self.device).to_kind(self.kind);
+            let mut done = Vec::new();
+            for i in (0..m).step_by(batch.max(1) as usize) {
+                let b = batch.max(1).min(m - i);
+                let img_lat = image_latent.narrow(0, i, b);
+                let mut pred = noise.narrow(0, i, b);
+                for &ts in &scheduler.timesteps {
+                    let out = self.unet_output(&img_lat, &pred, ts);
+                    pred = scheduler.step(&out, ts, &pred)?;
+                }
+                done.push(pred);
+            }
+            Ok(Tensor::cat(&done, 0))
+        })
+    }
+
+    /// [`Self::decode`] of `latents`, `batch` at a time, without gradients.
+    pub fn decode_batched(&self, latents: &Tensor, batch: i64) -> Tensor {
+        tch::no_grad(|| {
+            let m = latents.size()[0];
+            let batch = batch.max(1);
+            Tensor::cat(
+                &(0..m)
+                    .step_by(batch as usize)
+                    .map(|i| self.decode(&latents.narrow(0, i, batch.min(m - i))))
+                    .collect::<Vec<_>>(),
+                0,
+            )
+        })
+    }
+
     fn predict_inner(
         &self,
         images: &Tensor,
@@ -330,28 +371,11 @@ impl Marigold {
         let (image_latent, grid) = self.image_latents(images, self.resolution(opts), batch)?;
         let e = opts.ensemble.max(1) as i64;
         let image_latent = image_latent.repeat_interleave_self_int(e, 0, None);
-        let t = self.targets.len() as i64;
-        let want = [n * e, t * TARGET_CHANNELS, grid.latent.0, grid.latent.1];
-        if noise.size() != want {
-            return Err(Error::Input(format!(
-                "initial noise has shape {:?}; this batch needs {want:?}",
-                noise.size()
-            )));
-        }
+        self.check_noise(noise, n, e, grid)?;
         let scheduler = self.scheduler(opts.steps.unwrap_or(self.default_steps))?;
-        let noise = noise.to_device(self.device).to_kind(self.kind);
-        let mut decoded = Vec::new();
-        for i in (0..n * e).step_by(batch as usize) {
-            let b = batch.min(n * e - i);
-            let img_lat = image_latent.narrow(0, i, b);
-            let mut pred = noise.narrow(0, i, b);
-            for &ts in &scheduler.timesteps {
-                let out = self.unet_output(&img_lat, &pred, ts);
-                pred = scheduler.step(&out, ts, &pred)?;
-            }
-            decoded.push(self.decode(&pred));
-        }
-        self.finish(Tensor::cat(&decoded, 0), grid, n, e, (h, w))
+        let latents = self.denoise(&image_latent, noise, &scheduler, batch)?;
+        let decoded = self.decode_batched(&latents, batch);
+        self.finish(decoded, grid, n, e, (h, w))
     }
 
     /// From decoded maps [N * E * T, 3, H', W'] on the padded grid to the output: unpad, median
@@ -390,39 +414,5 @@ impl Marigold {
             prediction: back(prediction)?,
             uncertainty: uncertainty.map(back).transpose()?,
         })
-    }
-}
-
-/// Marigold as a [`GuidedModel`]: one batch of views with their image latents; maps are the
-/// linear albedo, roughness and metallicity on the padded processing grid (the target sets in
-/// that order).
-pub struct MarigoldGuided<'a> {
-    /// The model.
-    pub model: &'a Marigold,
-    /// Image latents [B, 4, h, w].
-    pub image_latent: Tensor,
-}
-
-impl GuidedModel for MarigoldGuided<'_> {
-    fn output(&self, x: &Tensor, t: i64) -> Tensor {
-        self.model.unet_output(&self.image_latent, x, t)
-    }
-
-    fn maps(&self, x0: &Tensor) -> Vec<Tensor> {
-        let b = x0.size()[0];
-        let t = self.model.targets.len() as i64;
-        let dec = self.model.decode(x0);
-        let s = dec.size();
-        let dec = dec.reshape([b, t, 3, s[2], s[3]]);
-        let albedo = srgb_to_linear(&dec.select(1, 0));
-        let material = dec.select(1, 1);
-        let gamma = f64::from(MATERIAL_GAMMA);
-        let channel = |c: i64| {
-            material
-                .narrow(1, c, 1)
-                .clamp_min(0.0)
-                .pow_tensor_scalar(gamma)
-        };
-        vec![albedo, channel(0), channel(1)]
     }
 }

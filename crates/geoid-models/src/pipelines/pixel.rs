@@ -9,33 +9,30 @@
 
 use std::path::{Path, PathBuf};
 
+use geoid_core::predictors::PredictorKind;
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
 use super::components::{self, Loaded, DIFFUSERS_WEIGHTS};
-use super::image_ops::{
-    check_images, processing_size, resize_bilinear, srgb_to_linear, to_network_input, unpad,
-};
 use crate::config::PerBlock;
 use crate::device::Precision;
 use crate::error::{Error, Result};
-use crate::guidance::GuidedModel;
 use crate::hub::ModelFiles;
 use crate::models::unet::{UNet2DConditionModel, UNetConfig};
+use crate::processing::{
+    check_images, processing_size, resize_bilinear, srgb_to_linear, to_network_input, unpad,
+    ProcessingGrid,
+};
 use crate::schedulers::{DdimConfig, DdimScheduler};
 
 /// `_class_name` of the model's `model_index.json`.
 pub const PIXEL_CLASS: &str = "GeoidPixelIntrinsicsPipeline";
 
 /// DDIM steps by default (the paper's Marigold setting).
-pub const DEFAULT_STEPS: usize = 10;
+pub const DEFAULT_STEPS: usize = PredictorKind::Pixel.paper_steps();
 
 /// Processing resolution by default: the training renders' 96 px.
-pub const DEFAULT_RESOLUTION: i64 = 96;
-
-/// Guidance learning rate by default (Adam; measured with `geoid bench consistency --model
-/// pixel`).
-pub const DEFAULT_LR: f64 = 0.05;
+pub const DEFAULT_RESOLUTION: i64 = PredictorKind::Pixel.paper_resolution();
 
 /// Prediction channels: albedo (3), roughness, metallicity.
 pub const PREDICTION_CHANNELS: i64 = 5;
@@ -81,25 +78,6 @@ pub struct PixelIndex {
     pub default_denoising_steps: usize,
     /// Longer side of the processing grid by default (the training renders' scale).
     pub default_processing_resolution: i64,
-}
-
-/// The processing grid of a batch.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct PixelGrid {
-    /// Resized size (H, W) before padding.
-    pub resized: (i64, i64),
-    /// Padding (bottom, right) to a multiple of the UNet's factor.
-    pub padding: (i64, i64),
-}
-
-impl PixelGrid {
-    /// The padded size the UNet sees.
-    pub fn padded(&self) -> (i64, i64) {
-        (
-            self.resized.0 + self.padding.0,
-            self.resized.1 + self.padding.1,
-        )
-    }
 }
 
 /// A loaded pixel-space intrinsic model.
@@ -198,15 +176,24 @@ impl PixelIid {
     }
 
     /// The processing grid of an H x W image at `resolution` (0: the input size).
-    pub fn grid(&self, h: i64, w: i64, resolution: i64) -> Result<PixelGrid> {
+    /// Without a VAE the prediction is as large as the padded image.
+    pub fn grid(&self, h: i64, w: i64, resolution: i64) -> Result<ProcessingGrid> {
         let (resized, padding) =
             processing_size(h, w, resolution, size_factor(&self.unet.model.config))?;
-        Ok(PixelGrid { resized, padding })
+        Ok(ProcessingGrid {
+            resized,
+            padding,
+            latent: (resized.0 + padding.0, resized.1 + padding.1),
+        })
     }
 
     /// `images` [N, 3, H, W] in [0, 1] (sRGB) on the processing grid: [-1, 1], resized
     /// (antialiased) so the longer side is `resolution`, padded by replication.
-    pub fn image_input(&self, images: &Tensor, resolution: i64) -> Result<(Tensor, PixelGrid)> {
+    pub fn image_input(
+        &self,
+        images: &Tensor,
+        resolution: i64,
+    ) -> Result<(Tensor, ProcessingGrid)> {
         let (_, h, w) = check_images(images)?;
         let grid = self.grid(h, w, resolution)?;
         let f = size_factor(&self.unet.model.config);
@@ -253,7 +240,12 @@ impl PixelIid {
 
     /// Decoded maps [B, 5, H', W'] on the padded grid -> [B, 5, h, w] on the image's own
     /// grid, on the CPU.
-    pub fn finish(&self, decoded: &Tensor, grid: PixelGrid, (h, w): (i64, i64)) -> Result<Tensor> {
+    pub fn finish(
+        &self,
+        decoded: &Tensor,
+        grid: ProcessingGrid,
+        (h, w): (i64, i64),
+    ) -> Result<Tensor> {
         let x = unpad(decoded, grid.padding);
         let x = if grid.resized != (h, w) {
             resize_bilinear(&x, h, w)?
@@ -348,24 +340,6 @@ pub fn linear_maps(decoded: &Tensor) -> Vec<Tensor> {
         decoded.narrow(1, 3, 1),
         decoded.narrow(1, 4, 1),
     ]
-}
-
-/// The pixel model as a [`GuidedModel`] over a batch of views and their images.
-pub struct PixelGuided<'a> {
-    /// The model.
-    pub model: &'a PixelIid,
-    /// Images on the processing grid [B, 3, H, W].
-    pub image: Tensor,
-}
-
-impl GuidedModel for PixelGuided<'_> {
-    fn output(&self, x: &Tensor, t: i64) -> Tensor {
-        self.model.unet_output(&self.image, x, t)
-    }
-
-    fn maps(&self, x0: &Tensor) -> Vec<Tensor> {
-        linear_maps(&self.model.decode(x0))
-    }
 }
 
 #[cfg(test)]

@@ -6,26 +6,23 @@
 use std::path::{Path, PathBuf};
 
 use geoid_core::predictions::Modality;
+use geoid_core::predictors::PredictorKind;
 use serde::Deserialize;
 use tch::{Device, Kind, Tensor};
 
 use super::components::{self, Loaded};
-use super::image_ops::{check_images, resize_antialias};
-use super::marigold::ProcessingGrid;
-use super::text_cache::prompt_embeddings;
-use super::tokenizer::{ClipTokenizer, SETTINGS_FILES};
 use crate::device::Precision;
 use crate::error::{Error, Result};
-use crate::guidance::GuidedModel;
 use crate::hub::{ModelFiles, Need};
 use crate::models::unet::UNet2DConditionModel;
 use crate::models::vae::AutoencoderKL;
+use crate::processing::{check_images, resize_antialias, ProcessingGrid};
 use crate::schedulers::{DdimConfig, DdimScheduler, TimestepSpacing};
+use crate::text::prompts::prompt_embeddings;
+use crate::text::tokenizer::{ClipTokenizer, SETTINGS_FILES};
 
-/// The Hub id of the model.
-pub const RGB_TO_X: &str = "zheng95z/rgb-to-x";
 /// DDIM steps of the paper's RGB<->X runs (and the demo's default).
-pub const PAPER_STEPS: usize = 50;
+pub const PAPER_STEPS: usize = PredictorKind::RgbX.paper_steps();
 /// The pipeline class the model's `model_index.json` names.
 const PIPELINE_CLASS: &str = "StableDiffusionAOVMatEstPipeline";
 
@@ -126,19 +123,6 @@ impl Aov {
         out.sort();
         Ok(out)
     }
-}
-
-/// How to run the pipeline.
-#[derive(Debug, Clone)]
-pub struct RgbXOptions {
-    /// The AOVs, one pass each.
-    pub aovs: Vec<Aov>,
-    /// DDIM steps per pass (paper: 50).
-    pub steps: usize,
-    /// Longer side of the processing grid (paper: 512); 0 processes at the input size.
-    pub resolution: i64,
-    /// Views through the UNet at once (same-size views share a batch).
-    pub batch_size: usize,
 }
 
 #[derive(Debug, Deserialize)]
@@ -413,26 +397,6 @@ impl RgbX {
             map.shallow_clone()
         };
         Ok(map.to_device(Device::Cpu))
-    }
-}
-
-/// One AOV pass of RGB<->X as a [`GuidedModel`]: its map is the one target set.
-pub struct RgbXGuided<'a> {
-    /// The model.
-    pub model: &'a RgbX,
-    /// Image latents [B, 4, h, w].
-    pub image_latent: Tensor,
-    /// The pass.
-    pub aov: Aov,
-}
-
-impl GuidedModel for RgbXGuided<'_> {
-    fn output(&self, x: &Tensor, t: i64) -> Tensor {
-        self.model.unet_output(&self.image_latent, x, t, self.aov)
-    }
-
-    fn maps(&self, x0: &Tensor) -> Vec<Tensor> {
-        vec![self.model.decode(x0, self.aov)]
     }
 }
 

@@ -13,7 +13,6 @@ use geoid_models::models::unet::{UNet2DConditionModel, UNetConfig};
 use geoid_models::models::vae::{AutoencoderKL, VaeConfig};
 use geoid_models::predictor::{Predictor, PredictorKind};
 
-use crate::predict::ModelKind;
 use geoid_models::tch::{self, nn::VarStore, Device, Tensor};
 use serde::Serialize;
 
@@ -199,9 +198,8 @@ struct GuidanceRow {
 /// architecture (Marigold, or one AOV pass of RGB<->X) with random weights.
 pub fn guidance(a: GuidanceBench) -> Result<()> {
     use geoid_models::guidance::{guided_sample, GuidanceConfig, ViewTargets};
-    use geoid_models::pipelines::marigold::{Marigold, MarigoldGuided, MarigoldOptions};
-    use geoid_models::pipelines::pixel::{PixelGuided, PixelIid, PREDICTION_CHANNELS};
-    use geoid_models::pipelines::rgbx::{Aov, RgbX, RgbXGuided};
+    use geoid_models::pipelines::rgbx::Aov;
+    use geoid_models::predictor::{Guided, PredictorOptions};
 
     if a.runs == 0 || a.size % 8 != 0 || a.size <= 0 {
         bail!("--runs must be at least 1 and --size a positive multiple of 8");
@@ -218,110 +216,58 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
     tch::manual_seed(0);
     let kind = a.model.kind();
     let steps = a.steps.unwrap_or(kind.paper_steps());
-    let model = match kind {
-        PredictorKind::Marigold => Predictor::Marigold(Marigold::random(device, precision)?),
-        PredictorKind::RgbX => Predictor::RgbX(RgbX::random(device, precision)?),
-        PredictorKind::Pixel => Predictor::Pixel(PixelIid::load(
-            &geoid_models::pipelines::pixel::embedded_root()?,
-            device,
-            precision,
-        )?),
-    };
+    let predictor = Predictor::random(kind, device, precision)?;
+    let model = predictor.model();
     // Marigold's joint pass is pulled by all three modalities, RGB<->X's albedo pass by albedo.
-    let (scheduler, channels, targets_channels): (_, i64, &[i64]) = match &model {
-        Predictor::Marigold(m) => (m.scheduler(steps)?, m.prediction_channels(), &[3, 1, 1]),
-        Predictor::RgbX(m) => (m.scheduler(steps)?, m.latent_channels(), &[3]),
-        Predictor::Pixel(m) => (m.scheduler(steps)?, PREDICTION_CHANNELS, &[3, 1, 1]),
+    let opts = PredictorOptions {
+        steps: Some(steps),
+        resolution: Some(a.size),
+        ensemble: 1,
+        batch_size: 1,
+        aovs: vec![Aov::Albedo],
     };
-    // The pixel model has no VAE: its prediction is as large as the image.
-    let factor = if kind == PredictorKind::Pixel { 1 } else { 8 };
+    let pass = model.passes(&opts)?.remove(0);
+    let scheduler = model.scheduler(steps)?;
+    let size = (a.size, a.size);
+    let cpu = (tch::Kind::Float, Device::Cpu);
+    let latent = model
+        .prepare(&Tensor::zeros([1, 3, a.size, a.size], cpu), a.size, 1)?
+        .grid
+        .latent;
     let cfg = GuidanceConfig {
         grad_through_unet: a.grad_through_unet,
         ..GuidanceConfig::paper(kind.paper_lr())
     };
-    let cpu = (tch::Kind::Float, Device::Cpu);
     let (mut unguided, mut guided) = (Vec::new(), Vec::new());
     for run in 0..a.runs {
         let image = Tensor::rand([1, 3, a.size, a.size], cpu);
-        let l = a.size / factor;
-        let noise = Tensor::randn([1, channels, l, l], cpu);
-        let targets = vec![targets_channels
+        let noise = Tensor::randn([1, model.prediction_channels(), latent.0, latent.1], cpu);
+        let targets = vec![pass
+            .outputs
             .iter()
-            .map(|&c| ViewTargets {
+            .map(|aov| ViewTargets {
                 pixel: (Tensor::rand([a.targets, 2], cpu) * (a.size - 1) as f64).to_device(device),
-                value: Tensor::rand([a.targets, c], cpu).to_device(device),
+                value: Tensor::rand([a.targets, aov.channels()], cpu).to_device(device),
                 weight: (Tensor::rand([a.targets], cpu) + 0.5).to_device(device),
             })
             .collect::<Vec<_>>()];
         let x_t = noise.to_device(device);
-        let (u, g) = match &model {
-            Predictor::Marigold(m) => {
-                let opts = MarigoldOptions {
-                    steps: Some(steps),
-                    processing_resolution: Some(a.size),
-                    ensemble: 1,
-                    batch_size: 1,
-                };
-                let t = Instant::now();
-                drop(m.predict(&image, &noise, &opts)?);
-                sync(device);
-                let u = t.elapsed().as_secs_f64();
-                let t = Instant::now();
-                let (image_latent, grid) = m.image_latents(&image, a.size, 1)?;
-                let gm = MarigoldGuided {
-                    model: m,
-                    image_latent,
-                };
-                let (latent, _) = guided_sample(&gm, &scheduler, &x_t, &targets, &cfg)?;
-                let decoded = tch::no_grad(|| m.decode(&latent));
-                drop(m.finish(decoded, grid, 1, 1, (a.size, a.size))?);
-                sync(device);
-                (u, t.elapsed().as_secs_f64())
-            }
-            Predictor::RgbX(m) => {
-                let t = Instant::now();
-                let (image_latent, _) = m.image_latents(&image, a.size)?;
-                let x = m.sample(&image_latent, &x_t, Aov::Albedo, &scheduler)?;
-                drop(m.finish(
-                    &tch::no_grad(|| m.decode(&x, Aov::Albedo)),
-                    (a.size, a.size),
-                )?);
-                sync(device);
-                let u = t.elapsed().as_secs_f64();
-                let t = Instant::now();
-                let (image_latent, _) = m.image_latents(&image, a.size)?;
-                let gm = RgbXGuided {
-                    model: m,
-                    image_latent,
-                    aov: Aov::Albedo,
-                };
-                let (latent, _) = guided_sample(&gm, &scheduler, &x_t, &targets, &cfg)?;
-                drop(m.finish(
-                    &tch::no_grad(|| m.decode(&latent, Aov::Albedo)),
-                    (a.size, a.size),
-                )?);
-                sync(device);
-                (u, t.elapsed().as_secs_f64())
-            }
-            Predictor::Pixel(m) => {
-                let t = Instant::now();
-                let (input, grid) = m.image_input(&image, a.size)?;
-                let x = m.sample(&input, &x_t, &scheduler)?;
-                drop(m.finish(&m.decode(&x), grid, (a.size, a.size))?);
-                sync(device);
-                let u = t.elapsed().as_secs_f64();
-                let t = Instant::now();
-                let (input, grid) = m.image_input(&image, a.size)?;
-                let gm = PixelGuided {
-                    model: m,
-                    image: input,
-                };
-                let (x, _) = guided_sample(&gm, &scheduler, &x_t, &targets, &cfg)?;
-                drop(m.finish(&m.decode(&x.detach()), grid, (a.size, a.size))?);
-                sync(device);
-                (u, t.elapsed().as_secs_f64())
-            }
-        };
+        let t = Instant::now();
+        let prepared = model.prepare(&image, a.size, 1)?;
+        let x = tch::no_grad(|| model.sample(&prepared, &x_t, &pass, &scheduler, 1))?;
+        drop(model.maps(&x, &pass, &prepared, 1, size, 1)?);
+        sync(device);
+        let u = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let prepared = model.prepare(&image, a.size, 1)?;
+        let x_t = x_t.to_kind(model.precision());
+        let pulled = Guided::new(model, &prepared.condition, &pass);
+        let (x, _) = guided_sample(&pulled, &scheduler, &x_t, &targets, &cfg)?;
+        drop(tch::no_grad(|| {
+            model.maps(&x.detach(), &pass, &prepared, 1, size, 1)
+        })?);
+        sync(device);
+        let g = t.elapsed().as_secs_f64();
         unguided.push(u);
         guided.push(g);
         println!("view {run}: unguided {u:.2} s, guided {g:.2} s");
@@ -331,7 +277,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
         model: kind.name(),
         lr: cfg.lr,
         size: a.size,
-        latent: a.size / factor,
+        latent: latent.0,
         steps,
         targets_per_modality: a.targets,
         precision: a.precision.clone(),
@@ -350,7 +296,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
         if kind == PredictorKind::RgbX { " and modality" } else { "" },
         mg / mu,
         row.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}")),
-        l = a.size / factor
+        l = latent.0
     );
     if let Some(path) = &a.json {
         write_json(path, &row)?;

@@ -9,31 +9,15 @@ use geoid_cli::commands::options::Model;
 use geoid_core::io::image::PngBits;
 use geoid_core::io::manifest::Fingerprint;
 use geoid_models::device::{check_precision, parse_device, Precision};
-use geoid_models::pipelines::noise::NoiseFile;
+use geoid_models::noise::NoiseFile;
 use geoid_models::pipelines::rgbx::Aov;
 use geoid_models::predict::{list_images, InputImage, NoiseSource, PredictOutput};
-use geoid_models::predictor::{model_root, Predictor, PredictorKind, PredictorOptions};
+use geoid_models::predictor::{model_root, Checkpoint, Predictor, PredictorKind, PredictorOptions};
 use serde::Serialize;
 
 use geoid_cli::inputs::{check_output, write_json};
 use geoid_cli::progress::bar;
 use geoid_cli::shard::{merge, write_views, ViewSubset};
-
-/// The predictor's library name for the command line's choice.
-pub trait ModelKind {
-    /// The library's name for it.
-    fn kind(self) -> PredictorKind;
-}
-
-impl ModelKind for Model {
-    fn kind(self) -> PredictorKind {
-        match self {
-            Model::MarigoldIidAppearance => PredictorKind::Marigold,
-            Model::Rgbx => PredictorKind::RgbX,
-            Model::Pixel => PredictorKind::Pixel,
-        }
-    }
-}
 
 /// Options that choose and run the predictor (shared by predict, guide and run).
 #[derive(clap::Args, Clone)]

@@ -17,7 +17,6 @@ use geoid_models::predictor::{model_root, Predictor, PredictorOptions};
 use serde::Serialize;
 
 use crate::guide::GuideConfig;
-use crate::predict::ModelKind;
 
 /// The benchmark's [`geoid_cli::commands::bench_consistency::LoadModel`]: `model` for the scene's photos.
 pub fn load(a: &ConsistencyBench, model: Model, scene: &Scene) -> Result<Box<dyn SceneModel>> {

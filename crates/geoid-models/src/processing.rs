@@ -1,9 +1,21 @@
-//! The resampling and padding the Marigold reference applies around the networks (diffusers
-//! `MarigoldImageProcessor`), on [B, C, H, W] tensors.
+//! The processing grid and the resampling and padding around the networks, as the Marigold
+//! reference applies them (diffusers `MarigoldImageProcessor`), on [B, C, H, W] tensors.
 
 use tch::Tensor;
 
 use crate::error::{Error, Result};
+
+/// The grid a batch of images is processed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProcessingGrid {
+    /// Resized size (H, W) before padding.
+    pub resized: (i64, i64),
+    /// Padding (bottom, right) to a multiple of the network's factor.
+    pub padding: (i64, i64),
+    /// Size (h, w) of the prediction the sampler denoises: the padded size over the VAE
+    /// factor, or the padded size itself for a model without a VAE.
+    pub latent: (i64, i64),
+}
 
 /// The size whose longer side is `max_edge`, the shorter scaled by floor division as the
 /// reference's `resize_to_max_edge` (so 30 x 22 at 32 becomes 32 x 23).

@@ -8,9 +8,9 @@ use geoid_core::io::safetensors::{SafetensorsFile, SafetensorsWriter, TensorData
 use geoid_core::rng::hash_str;
 use tch::{Device, Kind, Tensor};
 
-use super::components;
-use super::tokenizer::ClipTokenizer;
 use crate::error::{Error, Result};
+use crate::pipelines::components;
+use crate::text::tokenizer::ClipTokenizer;
 
 /// File name of the cached embedding of the prompt labelled `label` (e.g. `empty`).
 pub fn cache_file(label: &str) -> String {

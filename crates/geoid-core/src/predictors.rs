@@ -1,0 +1,151 @@
+//! The base predictors geoid runs, named once: their names on the command line and in
+//! summaries, their checkpoints and the settings of the paper's runs (appendix A). Plain
+//! data, so the engine-free command line and the Python package can list and describe them
+//! without linking the models; geoid-models keeps how each is loaded, keyed by this enum.
+
+/// Which predictor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PredictorKind {
+    /// Marigold IID Appearance v1.1: albedo, roughness, metallicity from one joint pass.
+    Marigold,
+    /// RGB<->X: one text-conditioned pass per AOV.
+    RgbX,
+    /// geoid's small pixel-space model, trained on procedural renders (embedded in the binary).
+    Pixel,
+}
+
+/// What geoid knows of one predictor without its weights.
+struct Entry {
+    name: &'static str,
+    aliases: &'static [&'static str],
+    about: &'static str,
+    hub_id: Option<&'static str>,
+    paper_steps: usize,
+    paper_lr: f64,
+    paper_resolution: i64,
+}
+
+/// The Hub id of the Marigold checkpoint the paper uses.
+pub const MARIGOLD_IID_APPEARANCE: &str = "prs-eth/marigold-iid-appearance-v1-1";
+
+/// The Hub id of RGB<->X.
+pub const RGB_TO_X: &str = "zheng95z/rgb-to-x";
+
+/// The processing resolution of the paper's runs, for both published predictors.
+pub const PAPER_RESOLUTION: i64 = 512;
+
+const MARIGOLD: Entry = Entry {
+    name: "marigold-iid-appearance",
+    aliases: &["marigold"],
+    about: "Marigold IID Appearance v1.1 (prs-eth/marigold-iid-appearance-v1-1): albedo, roughness and metallicity from one pass",
+    hub_id: Some(MARIGOLD_IID_APPEARANCE),
+    paper_steps: 10,
+    paper_lr: 50.0,
+    paper_resolution: PAPER_RESOLUTION,
+};
+
+const RGBX: Entry = Entry {
+    name: "rgbx",
+    aliases: &[],
+    about: "RGB<->X (zheng95z/rgb-to-x): one text-conditioned pass per modality (--modalities)",
+    hub_id: Some(RGB_TO_X),
+    paper_steps: 50,
+    paper_lr: 10.0,
+    paper_resolution: PAPER_RESOLUTION,
+};
+
+/// The pixel model's own measured defaults (its latent is the maps themselves, in [-1, 1]):
+/// 10 steps at its 96 px training scale.
+const PIXEL: Entry = Entry {
+    name: "pixel",
+    aliases: &[],
+    about: "geoid's small pixel-space model (2 M parameters, 96 px), trained on procedural renders and embedded in the binary: the whole method with no download, in seconds on a CPU",
+    hub_id: None,
+    paper_steps: 10,
+    paper_lr: 0.05,
+    paper_resolution: 96,
+};
+
+impl PredictorKind {
+    /// Every predictor, in the order `--help` lists them.
+    pub const ALL: [PredictorKind; 3] = [
+        PredictorKind::Marigold,
+        PredictorKind::RgbX,
+        PredictorKind::Pixel,
+    ];
+
+    const fn entry(self) -> &'static Entry {
+        match self {
+            PredictorKind::Marigold => &MARIGOLD,
+            PredictorKind::RgbX => &RGBX,
+            PredictorKind::Pixel => &PIXEL,
+        }
+    }
+
+    /// The name in options, summaries and logs.
+    pub const fn name(self) -> &'static str {
+        self.entry().name
+    }
+
+    /// Other names the command line takes for it.
+    pub const fn aliases(self) -> &'static [&'static str] {
+        self.entry().aliases
+    }
+
+    /// One line for `--help`.
+    pub const fn about(self) -> &'static str {
+        self.entry().about
+    }
+
+    /// The predictor of that name or alias.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == name || k.aliases().contains(&name))
+    }
+
+    /// The Hub id of the paper's checkpoint (`None`: the model is embedded).
+    pub const fn hub_id(self) -> Option<&'static str> {
+        self.entry().hub_id
+    }
+
+    /// DDIM steps of the paper's runs: 10 for Marigold, 50 for RGB<->X; the pixel model's
+    /// own default.
+    pub const fn paper_steps(self) -> usize {
+        self.entry().paper_steps
+    }
+
+    /// Guidance learning rate of the paper's runs: 50 for Marigold, 10 for RGB<->X; the
+    /// pixel model's measured choice.
+    pub const fn paper_lr(self) -> f64 {
+        self.entry().paper_lr
+    }
+
+    /// Processing resolution of the paper's runs (512); the pixel model's training scale.
+    pub const fn paper_resolution(self) -> i64 {
+        self.entry().paper_resolution
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_and_aliases_find_their_predictor_and_nothing_else() {
+        for k in PredictorKind::ALL {
+            assert_eq!(PredictorKind::from_name(k.name()), Some(k));
+        }
+        assert_eq!(
+            PredictorKind::from_name("marigold"),
+            Some(PredictorKind::Marigold)
+        );
+        assert_eq!(PredictorKind::from_name("Marigold"), None);
+        assert_eq!(PredictorKind::from_name("rgb-to-x"), None);
+        // Appendix A: Marigold 10 steps at lr 50, RGB<->X 50 steps at lr 10, both at 512.
+        let paper = |k: PredictorKind| (k.paper_steps(), k.paper_lr(), k.paper_resolution());
+        assert_eq!(paper(PredictorKind::Marigold), (10, 50.0, 512));
+        assert_eq!(paper(PredictorKind::RgbX), (50, 10.0, 512));
+        assert_eq!(PredictorKind::Pixel.hub_id(), None);
+    }
+}
