@@ -42,6 +42,9 @@ pub enum CoreCommand {
     /// A rendered scene's true or perturbed geometry as a geometry file, and the simulated
     /// predictor's maps (a simulation, not a model) as a predictions folder.
     Scene(commands::scene::Args),
+    /// Draw the plots of a consistency benchmark (consistency.json) or a training run
+    /// (training.json) from its JSON, beside it: no rerun of the models behind them.
+    Plot(commands::plot::Args),
 }
 
 impl CoreCommand {
@@ -54,6 +57,7 @@ impl CoreCommand {
             CoreCommand::Merge(a) => commands::merge::run(a),
             CoreCommand::Synth(a) => commands::synth::run(a),
             CoreCommand::Scene(a) => commands::scene::run(a),
+            CoreCommand::Plot(a) => commands::plot::run(a),
         }
     }
 }

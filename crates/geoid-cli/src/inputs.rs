@@ -116,3 +116,10 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     geoid_core::io::atomic::write_bytes_atomic(path, text.as_bytes())
         .with_context(|| format!("writing {}", path.display()))
 }
+
+/// A JSON file as a value, for reports told apart by their keys before they are read as one.
+pub fn read_json(path: &Path) -> Result<serde_json::Value> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}

@@ -1,5 +1,5 @@
 //! The engine-free half of the `geoid` command: argument definitions, the commands that need no
-//! tensor engine (consensus, eval, export, synth, scene, the consensus and consistency
+//! tensor engine (consensus, eval, export, synth, scene, plot, the consensus and consistency
 //! benchmarks), and the hand-over of model commands to `geoid-torch`.
 //!
 //! Two binaries are built from this package. `geoid` links nothing of libtorch, so it starts in

@@ -18,10 +18,10 @@ use geoid_core::predictions::{Modality, Predictions};
 use geoid_core::rng::{mix64, SplitMix64};
 use geoid_core::scene::simulated::SimulatedConfig;
 use geoid_core::scene::{self, select_predictions, Scene};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-use crate::inputs::{read_predictions, write_json};
-use crate::plot::{Figure, Panel, Series};
+use crate::inputs::{read_json, read_predictions, write_json};
+use crate::plot::{Figure, Panel, Series, XAxis};
 use crate::progress::bar;
 use geoid_core::evaluation::quality::{quality, Quality};
 use std::time::Instant;
@@ -408,10 +408,9 @@ pub fn run(a: ConsistencyBench, load: Option<LoadModel>) -> Result<()> {
     if let Some(out) = &a.out {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         geoid_core::io::atomic::write_bytes_atomic(&out.join("consistency.md"), table.as_bytes())?;
-        write_json(&out.join("consistency.json"), &report)?;
-        let fig = figure(&report);
-        fig.write_svg(&out.join("consistency.svg"))?;
-        fig.write_png(&out.join("consistency.png"))?;
+        let json = out.join("consistency.json");
+        write_json(&json, &report)?;
+        plots(&json, read_json(&json)?)?;
         println!("wrote {}/consistency.{{md,json,svg,png}}", out.display());
     }
     Ok(())
@@ -487,7 +486,40 @@ fn markdown(r: &Report) -> String {
     s
 }
 
-fn figure(r: &Report) -> Figure {
+/// What the plot takes from a report's rows. Read from the JSON, so that `geoid plot` draws
+/// committed reports too, those written before the quality columns included.
+#[derive(Deserialize)]
+struct PlotRow {
+    geometry: String,
+    views: usize,
+    modality: String,
+    input_mad: PlotStat,
+    written_mad: PlotStat,
+    guided_mad: Option<PlotStat>,
+    consensus_error: PlotStat,
+}
+
+/// A [`Stat`] as JSON has it: a NaN (no subset scored) is written as null.
+#[derive(Clone, Copy, Deserialize)]
+struct PlotStat {
+    mean: Option<f64>,
+    std: Option<f64>,
+}
+
+#[derive(Deserialize)]
+struct PlotReport {
+    rows: Vec<PlotRow>,
+}
+
+/// Draws `consistency.svg` and `consistency.png` beside `consistency.json` (read as `value`).
+pub fn plots(json: &Path, value: serde_json::Value) -> Result<String> {
+    let r: PlotReport =
+        serde_json::from_value(value).with_context(|| format!("reading {}", json.display()))?;
+    let dir = json.parent().unwrap_or(Path::new("."));
+    figure(&r.rows).write_svg_and_png(dir, "consistency")
+}
+
+fn figure(rows: &[PlotRow]) -> Figure {
     let blue = [0.12, 0.47, 0.71];
     let orange = [1.0, 0.5, 0.05];
     let green = [0.17, 0.63, 0.17];
@@ -497,14 +529,16 @@ fn figure(r: &Report) -> Figure {
         .map(|m| {
             let mut series = Vec::new();
             for (geo, dashed) in [("true", false), ("perturbed", true)] {
-                let rows: Vec<&Row> = r
-                    .rows
+                let rows: Vec<&PlotRow> = rows
                     .iter()
                     .filter(|row| row.geometry == geo && row.modality == m.name())
                     .collect();
-                let pts = |f: &dyn Fn(&Row) -> Option<Stat>| {
+                let pts = |f: &dyn Fn(&PlotRow) -> Option<PlotStat>| {
                     rows.iter()
-                        .filter_map(|row| f(row).map(|s| (row.views as f64, s.mean, s.std)))
+                        .filter_map(|row| {
+                            let s = f(row)?;
+                            Some((row.views as f64, s.mean?, s.std.unwrap_or(0.0)))
+                        })
                         .filter(|p| p.1.is_finite())
                         .collect::<Vec<_>>()
                 };
@@ -537,6 +571,7 @@ fn figure(r: &Report) -> Figure {
         panels,
         x_label: "views".into(),
         y_label: "MAD / error".into(),
+        x_axis: XAxis::Log2,
     }
 }
 

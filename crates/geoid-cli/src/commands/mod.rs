@@ -8,5 +8,6 @@ pub mod eval;
 pub mod export;
 pub mod merge;
 pub mod options;
+pub mod plot;
 pub mod scene;
 pub mod synth;

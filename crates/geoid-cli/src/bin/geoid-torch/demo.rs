@@ -17,7 +17,7 @@ use serde::Serialize;
 
 use geoid_cli::commands::bench_consistency::PerturbArgs;
 use geoid_cli::inputs::{check_output, read_predictions, write_json};
-use geoid_cli::plot::{Figure, Panel, Series};
+use geoid_cli::plot::{Figure, Panel, Series, XAxis};
 
 /// Writes `OUT/geometry.safetensors` (the perturbed geometry), `OUT/v<V>/` (one `geoid run` per
 /// view count: predictions, consensus, report.html), OUT/demo.md and demo.json (the table),
@@ -193,5 +193,6 @@ fn figure(rows: &[DemoRow]) -> Figure {
             .collect(),
         x_label: "views".into(),
         y_label: "MAD".into(),
+        x_axis: XAxis::Log2,
     }
 }

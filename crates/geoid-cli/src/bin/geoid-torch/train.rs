@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use geoid_models::training::{self, dataset, TrainConfig};
 
-use geoid_cli::inputs::{check_output, write_json};
-use geoid_cli::plot::{Figure, Panel, Series};
+use geoid_cli::commands::plot::loss_plots;
+use geoid_cli::inputs::{check_output, read_json, write_json};
 use geoid_cli::progress::bar;
 
 /// Options of `geoid train`.
@@ -108,9 +108,9 @@ pub fn run(a: Args) -> Result<()> {
         }
     })?;
     pb.finish_and_clear();
-    write_json(&a.out.join("training.json"), &report)?;
-    loss_figure(&report).write_png(&a.out.join("loss.png"))?;
-    loss_figure(&report).write_svg(&a.out.join("loss.svg"))?;
+    let json = a.out.join("training.json");
+    write_json(&json, &report)?;
+    loss_plots(&json, read_json(&json)?)?;
     let last_val = report.log.iter().rev().find_map(|r| r.validation);
     println!(
         "{} steps in {:.0} s ({} parameters, {} training views); validation loss {}; model in {}",
@@ -122,42 +122,4 @@ pub fn run(a: Args) -> Result<()> {
         a.out.display()
     );
     Ok(())
-}
-
-/// Training loss (mean per 50 steps) and validation loss against the step.
-fn loss_figure(r: &training::TrainReport) -> Figure {
-    let train: Vec<(f64, f64, f64)> = r
-        .log
-        .chunks(50)
-        .map(|c| {
-            let mean = c.iter().map(|x| x.loss).sum::<f64>() / c.len() as f64;
-            (c[c.len() - 1].step as f64, mean, 0.0)
-        })
-        .collect();
-    let val = r
-        .log
-        .iter()
-        .filter_map(|x| x.validation.map(|v| (x.step as f64, v, 0.0)))
-        .collect();
-    Figure {
-        panels: vec![Panel {
-            title: "pixel model training".into(),
-            series: vec![
-                Series {
-                    label: "training (mean of 50 steps)".into(),
-                    colour: [0.12, 0.47, 0.71],
-                    dashed: false,
-                    points: train,
-                },
-                Series {
-                    label: "validation (EMA weights)".into(),
-                    colour: [1.0, 0.5, 0.05],
-                    dashed: false,
-                    points: val,
-                },
-            ],
-        }],
-        x_label: "step".into(),
-        y_label: "v-prediction MSE".into(),
-    }
 }
