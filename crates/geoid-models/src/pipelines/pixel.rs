@@ -3,7 +3,8 @@
 //! 5-channel prediction (albedo sRGB-encoded, roughness, metallicity, all in [-1, 1]); the
 //! sampler is Marigold v1.1's (v-prediction, zero terminal SNR, trailing DDIM). With no VAE
 //! the decoder is the identity followed by the output transform (clip, (x + 1) / 2, albedo to
-//! linear), so the guided sampler runs its decode step through the same [`GuidedModel`] trait
+//! linear), so the guided sampler runs its decode step through the same
+//! [`IntrinsicModel`](crate::predictor::IntrinsicModel) trait
 //! as the latent models. Trained on procedural renders (`geoid train`), it is what lets the
 //! whole method run and be measured where no checkpoint can be downloaded.
 

@@ -310,7 +310,7 @@ impl RgbX {
     }
 
     /// Image latents [N, 4, h, w] of linear photos `images` [N, 3, H, W] in [0, 1] (the demo
-    /// decodes LDR photos with x^2.2, see [`crate::predict::PhotoEncoding`]): resized to the
+    /// decodes LDR photos with x^2.2, see [`crate::io::PhotoEncoding`]): resized to the
     /// processing grid (bilinear, antialiased), brought to [-1, 1], VAE mean x scaling factor.
     pub fn image_latents(
         &self,

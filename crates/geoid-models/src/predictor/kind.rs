@@ -1,6 +1,6 @@
 //! How each predictor of [`PredictorKind`] (listed, with its names and the paper's settings,
 //! in geoid-core) is found and loaded. A new predictor is a file implementing
-//! [`IntrinsicModel`](super::model::IntrinsicModel), a row in geoid-core's list and one here.
+//! [`IntrinsicModel`], a row in geoid-core's list and one here.
 
 use std::path::{Path, PathBuf};
 
