@@ -1,21 +1,28 @@
-//! A minimal reader of NumPy `.npy` arrays (inside `.npz` archives).
+//! Reading NumPy `.npy` arrays (inside `.npz` archives) on the `npyz` crate.
 //!
-//! Only what the reference demos write is supported: a C-ordered array of one little-endian (or
-//! single-byte) numeric dtype, header versions 1.0, 2.0 and 3.0. Every array is converted to f32
-//! on reading, because everything downstream works in f32 and the inputs (VGGT predictions) are
-//! f32 or lower precision anyway; integer and boolean arrays are accepted so that masks and
-//! counts can be read through the same path.
+//! Every array is converted to f32 on reading, because everything downstream works in f32 and
+//! the inputs (VGGT predictions) are f32 or lower precision anyway; integer and boolean arrays
+//! are accepted so that masks and counts can be read through the same path. Supported: a
+//! C-ordered array of one numeric dtype (either byte order), header versions 1.0, 2.0 and 3.0.
 //!
 //! Layout of a `.npy` file: the magic `\x93NUMPY`, a major and a minor version byte, the header
 //! length (u16 little-endian in version 1, u32 in versions 2 and 3), a Python dict literal
 //! `{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3), }` padded with spaces and a
 //! newline, then the raw data. An `.npz` is a zip archive (stored by `np.savez`, deflated by
-//! `np.savez_compressed`) with one `<name>.npy` member per array.
+//! `np.savez_compressed`) with one `<name>.npy` member per array; the archive is read with the
+//! `zip` crate rather than npyz's, which pins an old `zip`.
+//!
+//! The header is parsed here, with `py_literal` (the parser npyz itself uses), rather than by
+//! `npyz::NpyHeader`: that multiplies the shape out unchecked and reserves whatever header
+//! length a file claims, and hostile files must get an error, not a panic or a huge
+//! allocation. npyz then decodes the elements (dtype strings, byte order, f16).
 
 use std::fs::File;
-use std::io::{BufReader, Read};
+use std::io::{self, BufReader, Read};
 use std::path::{Path, PathBuf};
 
+use npyz::{DType, Deserialize, TypeChar, TypeRead, TypeStr};
+use py_literal::Value;
 use zip::result::ZipError;
 use zip::ZipArchive;
 
@@ -28,6 +35,14 @@ const MAGIC: &[u8] = b"\x93NUMPY";
 /// otherwise; a much larger "header" means the file is not what it claims to be.
 const MAX_HEADER: usize = 1 << 20;
 
+/// Deepest bracket nesting accepted in a header. Real headers nest two levels; the literal
+/// parser and the values it builds recurse per level, so garbage must not reach them deep.
+const MAX_NESTING: usize = 16;
+
+/// Most elements reserved up front from a header's claim. A corrupt archive must not make us
+/// reserve gigabytes before any data arrives; past this the vector grows as data is read.
+const MAX_RESERVE: usize = 1 << 26;
+
 /// An array read from a `.npy` file, converted to f32.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NpyArray {
@@ -37,114 +52,82 @@ pub struct NpyArray {
     pub data: Vec<f32>,
 }
 
-/// The element types this reader converts. Byte order is checked separately, so these are the
-/// little-endian (or byte-sized) forms only.
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Dtype {
-    F2,
-    F4,
-    F8,
-    U1,
-    I1,
-    B1,
-    I2,
-    U2,
-    I4,
-    U4,
-    I8,
-    U8,
+/// An element type this reader converts to f32.
+trait Element: Deserialize {
+    fn to_f32(self) -> f32;
 }
 
-impl Dtype {
-    fn size(self) -> usize {
-        match self {
-            Dtype::U1 | Dtype::I1 | Dtype::B1 => 1,
-            Dtype::F2 | Dtype::I2 | Dtype::U2 => 2,
-            Dtype::F4 | Dtype::I4 | Dtype::U4 => 4,
-            Dtype::F8 | Dtype::I8 | Dtype::U8 => 8,
-        }
-    }
-
-    /// Parses a NumPy type string such as `<f4`. Byte-sized types carry `|` (no byte order),
-    /// but any order character is meaningless for them, so all are accepted.
-    fn parse(descr: &str) -> std::result::Result<Dtype, String> {
-        let supported = "supported: <f4, <f8, <f2, |u1, |i1, |b1, <i2, <u2, <i4, <u4, <i8, <u8";
-        let mut chars = descr.chars();
-        let (order, kind) = match chars.next() {
-            Some(c @ ('<' | '>' | '|' | '=')) => (c, chars.as_str()),
-            _ => (' ', descr),
-        };
-        let dtype = match kind {
-            "f2" => Dtype::F2,
-            "f4" => Dtype::F4,
-            "f8" => Dtype::F8,
-            "u1" => Dtype::U1,
-            "i1" => Dtype::I1,
-            "b1" => Dtype::B1,
-            "i2" => Dtype::I2,
-            "u2" => Dtype::U2,
-            "i4" => Dtype::I4,
-            "u4" => Dtype::U4,
-            "i8" => Dtype::I8,
-            "u8" => Dtype::U8,
-            _ => return Err(format!("dtype `{descr}` is not supported ({supported})")),
-        };
-        if dtype.size() > 1 {
-            match order {
-                '<' => {}
-                '>' => {
-                    return Err(format!(
-                        "dtype `{descr}` is big-endian, which this reader does not support; \
-                         convert it with `a.astype(a.dtype.newbyteorder('<'))` before saving"
-                    ))
-                }
-                // NumPy always writes an explicit order for multi-byte types; `=` (native) or a
-                // bare code would depend on the writer's machine, so it is not guessed here.
-                _ => {
-                    return Err(format!(
-                        "dtype `{descr}` has no explicit byte order; expected `<{kind}`"
-                    ))
-                }
+macro_rules! element_as {
+    ($($t:ty),*) => {$(
+        impl Element for $t {
+            fn to_f32(self) -> f32 {
+                self as f32
             }
         }
-        Ok(dtype)
-    }
+    )*};
+}
+element_as!(f64, i8, i16, i32, i64, u8, u16, u32, u64);
 
-    fn convert(self, raw: &[u8]) -> Vec<f32> {
-        fn le<const N: usize>(c: &[u8]) -> [u8; N] {
-            let mut a = [0u8; N];
-            a.copy_from_slice(c);
-            a
-        }
-        let size = self.size();
-        let it = raw.chunks_exact(size);
-        match self {
-            Dtype::F2 => it
-                .map(|c| half::f16::from_le_bytes(le(c)).to_f32())
-                .collect(),
-            Dtype::F4 => it.map(|c| f32::from_le_bytes(le(c))).collect(),
-            Dtype::F8 => it.map(|c| f64::from_le_bytes(le(c)) as f32).collect(),
-            Dtype::U1 => raw.iter().map(|&b| b as f32).collect(),
-            Dtype::I1 => raw.iter().map(|&b| b as i8 as f32).collect(),
-            // NumPy writes booleans as 0/1, but any non-zero byte is true to it.
-            Dtype::B1 => raw
-                .iter()
-                .map(|&b| if b != 0 { 1.0 } else { 0.0 })
-                .collect(),
-            Dtype::I2 => it.map(|c| i16::from_le_bytes(le(c)) as f32).collect(),
-            Dtype::U2 => it.map(|c| u16::from_le_bytes(le(c)) as f32).collect(),
-            Dtype::I4 => it.map(|c| i32::from_le_bytes(le(c)) as f32).collect(),
-            Dtype::U4 => it.map(|c| u32::from_le_bytes(le(c)) as f32).collect(),
-            Dtype::I8 => it.map(|c| i64::from_le_bytes(le(c)) as f32).collect(),
-            Dtype::U8 => it.map(|c| u64::from_le_bytes(le(c)) as f32).collect(),
-        }
+impl Element for f32 {
+    fn to_f32(self) -> f32 {
+        self
     }
+}
+
+impl Element for half::f16 {
+    fn to_f32(self) -> f32 {
+        half::f16::to_f32(self)
+    }
+}
+
+impl Element for bool {
+    fn to_f32(self) -> f32 {
+        f32::from(u8::from(self))
+    }
+}
+
+/// Reads `count` elements of one dtype from a stream, converted to f32.
+type ReadValues = fn(&TypeStr, usize, &mut dyn Read) -> io::Result<Vec<f32>>;
+
+fn read_as<T: Element>(dtype: &TypeStr, count: usize, r: &mut dyn Read) -> io::Result<Vec<f32>> {
+    let reader = T::reader(&DType::new_scalar(dtype.clone()))
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))?;
+    let mut out = Vec::with_capacity(count.min(MAX_RESERVE));
+    for _ in 0..count {
+        out.push(reader.read_one(&mut *r)?.to_f32());
+    }
+    Ok(out)
+}
+
+/// The reader for a dtype, or `None` if it is not a plain number.
+fn values_reader(dtype: &TypeStr) -> Option<ReadValues> {
+    use TypeChar::{Bool, Float, Int, Uint};
+    Some(match (dtype.type_char(), dtype.size_field()) {
+        (Float, 2) => read_as::<half::f16>,
+        (Float, 4) => read_as::<f32>,
+        (Float, 8) => read_as::<f64>,
+        (Bool, 1) => read_as::<bool>,
+        (Int, 1) => read_as::<i8>,
+        (Int, 2) => read_as::<i16>,
+        (Int, 4) => read_as::<i32>,
+        (Int, 8) => read_as::<i64>,
+        (Uint, 1) => read_as::<u8>,
+        (Uint, 2) => read_as::<u16>,
+        (Uint, 4) => read_as::<u32>,
+        (Uint, 8) => read_as::<u64>,
+        _ => return None,
+    })
 }
 
 /// The parsed header of one array.
 struct Header {
-    dtype: Dtype,
+    dtype: TypeStr,
+    read: ReadValues,
     shape: Vec<usize>,
+    /// Element count, checked to fit in memory arithmetic.
+    count: usize,
+    /// Data bytes the shape needs.
+    data_len: usize,
     /// Offset of the first data byte from the start of the file.
     data_start: usize,
 }
@@ -207,219 +190,126 @@ fn parse_header(bytes: &[u8], what: &Path) -> Result<Header> {
     } else {
         raw.iter().map(|&b| b as char).collect()
     };
-    let bad = |msg: String| Error::format(what, format!(".npy header `{}`: {msg}", text.trim()));
-    let dict = match PyParser::new(&text).parse_all() {
-        Ok(PyVal::Dict(d)) => d,
-        Ok(_) => return Err(bad("not a dict".into())),
-        Err(e) => return Err(bad(e)),
+    let bad = |msg: &str| Error::format(what, format!(".npy header `{}`: {msg}", text.trim()));
+    let mut depth = 0usize;
+    for b in raw {
+        match b {
+            b'(' | b'[' | b'{' => depth += 1,
+            b')' | b']' | b'}' => depth = depth.saturating_sub(1),
+            _ => continue,
+        }
+        if depth > MAX_NESTING {
+            return Err(bad("nested too deeply"));
+        }
+    }
+    let dict = match text.trim().parse::<Value>() {
+        Ok(Value::Dict(d)) => d,
+        Ok(_) => return Err(bad("not a dict")),
+        Err(e) => return Err(bad(&e.to_string())),
     };
-    let get = |key: &str| dict.iter().find(|(k, _)| k == key).map(|(_, v)| v);
-    let dtype = match get("descr") {
-        Some(PyVal::Str(s)) => Dtype::parse(s).map_err(|e| Error::format(what, e))?,
+    let get = |key: &str| {
+        dict.iter()
+            .find(|(k, _)| matches!(k, Value::String(k) if k == key))
+            .map(|(_, v)| v)
+    };
+    let supported = "supported: <f4, <f8, <f2, |u1, |i1, |b1, <i2, <u2, <i4, <u4, <i8, <u8 \
+                     (or their big-endian `>` forms)";
+    let (dtype, read) = match get("descr") {
+        Some(Value::String(descr)) => {
+            let unsupported = || {
+                Error::format(
+                    what,
+                    format!("dtype `{descr}` is not supported ({supported})"),
+                )
+            };
+            let dtype: TypeStr = descr.parse().map_err(|_| unsupported())?;
+            let read = values_reader(&dtype).ok_or_else(unsupported)?;
+            (dtype, read)
+        }
         Some(_) => {
             return Err(Error::format(
                 what,
                 "structured (record) dtypes are not supported: save plain numeric arrays",
             ))
         }
-        None => return Err(bad("no `descr` entry".into())),
+        None => return Err(bad("no `descr` entry")),
     };
     match get("fortran_order") {
-        Some(PyVal::Bool(false)) => {}
-        Some(PyVal::Bool(true)) => {
+        Some(Value::Boolean(false)) => {}
+        Some(Value::Boolean(true)) => {
             return Err(Error::format(
                 what,
                 "array is stored in Fortran (column-major) order, which this reader does not \
                  support; save `np.ascontiguousarray(a)` instead",
             ))
         }
-        _ => return Err(bad("no boolean `fortran_order` entry".into())),
+        _ => return Err(bad("no boolean `fortran_order` entry")),
     }
     let shape = match get("shape") {
-        Some(PyVal::Seq(items)) => items
+        Some(Value::Tuple(items) | Value::List(items)) => items
             .iter()
             .map(|v| match v {
-                PyVal::Int(n) => usize::try_from(*n).ok(),
+                Value::Integer(n) => usize::try_from(n).ok(),
                 _ => None,
             })
             .collect::<Option<Vec<usize>>>()
-            .ok_or_else(|| bad("`shape` is not a tuple of sizes".into()))?,
-        _ => return Err(bad("no tuple `shape` entry".into())),
+            .ok_or_else(|| bad("`shape` is not a tuple of sizes"))?,
+        _ => return Err(bad("no tuple `shape` entry")),
     };
+    let too_large = || Error::format(what, format!("shape {shape:?} is too large"));
+    let count = shape
+        .iter()
+        .try_fold(1usize, |acc, &d| acc.checked_mul(d))
+        .ok_or_else(too_large)?;
+    let data_len = count
+        .checked_mul(dtype.size_field() as usize)
+        .ok_or_else(too_large)?;
     Ok(Header {
         dtype,
+        read,
         shape,
+        count,
+        data_len,
         data_start: end,
     })
+}
+
+impl Header {
+    /// Refuses data of another length than the shape needs, before any of it is read.
+    fn check_len(&self, held: u64, what: &Path) -> Result<()> {
+        if held == self.data_len as u64 {
+            return Ok(());
+        }
+        Err(Error::format(
+            what,
+            format!(
+                "holds {held} data bytes, but shape {:?} of {} needs {}: the file is truncated or corrupt",
+                self.shape,
+                self.dtype.size_field(),
+                self.data_len,
+            ),
+        ))
+    }
+
+    fn read(self, r: &mut dyn Read, what: &Path) -> Result<NpyArray> {
+        let data = (self.read)(&self.dtype, self.count, r).map_err(|e| match e.kind() {
+            io::ErrorKind::InvalidData => Error::format(what, e.to_string()),
+            _ => Error::io(what, e),
+        })?;
+        Ok(NpyArray {
+            shape: self.shape,
+            data,
+        })
+    }
 }
 
 /// Reads a whole `.npy` file held in memory. `what` names it in messages (for an archive
 /// member: the archive path joined with the member name).
 pub fn read_npy(bytes: &[u8], what: &Path) -> Result<NpyArray> {
     let header = parse_header(bytes, what)?;
-    let count = header
-        .shape
-        .iter()
-        .try_fold(1usize, |acc, &d| acc.checked_mul(d))
-        .ok_or_else(|| Error::format(what, format!("shape {:?} is too large", header.shape)))?;
-    let want = count
-        .checked_mul(header.dtype.size())
-        .ok_or_else(|| Error::format(what, format!("shape {:?} is too large", header.shape)))?;
-    let data = &bytes[header.data_start.min(bytes.len())..];
-    if data.len() != want {
-        return Err(Error::format(
-            what,
-            format!(
-                "holds {} data bytes, but shape {:?} of {} needs {want}: the file is truncated or corrupt",
-                data.len(),
-                header.shape,
-                header.dtype.size(),
-            ),
-        ));
-    }
-    Ok(NpyArray {
-        shape: header.shape,
-        data: header.dtype.convert(data),
-    })
-}
-
-/// A value of the Python literal subset that `.npy` headers use.
-#[derive(Debug)]
-enum PyVal {
-    Str(String),
-    Bool(bool),
-    Int(i64),
-    /// A tuple or a list.
-    Seq(Vec<PyVal>),
-    Dict(Vec<(String, PyVal)>),
-}
-
-/// A recursive-descent parser for that subset. Hand-written because the header is a Python
-/// literal, not JSON (single quotes, `True`, tuples, trailing commas).
-struct PyParser<'a> {
-    s: &'a [u8],
-    i: usize,
-}
-
-impl<'a> PyParser<'a> {
-    fn new(text: &'a str) -> Self {
-        PyParser {
-            s: text.as_bytes(),
-            i: 0,
-        }
-    }
-
-    fn parse_all(mut self) -> std::result::Result<PyVal, String> {
-        let v = self.value(0)?;
-        self.skip_ws();
-        if self.i != self.s.len() {
-            return Err(format!("unexpected text at byte {}", self.i));
-        }
-        Ok(v)
-    }
-
-    fn skip_ws(&mut self) {
-        while self.i < self.s.len() && self.s[self.i].is_ascii_whitespace() {
-            self.i += 1;
-        }
-    }
-
-    fn peek(&mut self) -> Option<u8> {
-        self.skip_ws();
-        self.s.get(self.i).copied()
-    }
-
-    fn value(&mut self, depth: usize) -> std::result::Result<PyVal, String> {
-        // Headers nest two levels at most; a deep nesting is garbage, not a header.
-        if depth > 16 {
-            return Err("nested too deeply".into());
-        }
-        match self.peek() {
-            Some(b'{') => {
-                self.i += 1;
-                let mut items = Vec::new();
-                loop {
-                    if self.peek() == Some(b'}') {
-                        self.i += 1;
-                        return Ok(PyVal::Dict(items));
-                    }
-                    let key = match self.value(depth + 1)? {
-                        PyVal::Str(k) => k,
-                        _ => return Err("dict key is not a string".into()),
-                    };
-                    if self.peek() != Some(b':') {
-                        return Err(format!("expected `:` after key `{key}`"));
-                    }
-                    self.i += 1;
-                    let v = self.value(depth + 1)?;
-                    items.push((key, v));
-                    match self.peek() {
-                        Some(b',') => self.i += 1,
-                        Some(b'}') => {}
-                        _ => return Err("expected `,` or `}` in dict".into()),
-                    }
-                }
-            }
-            Some(open @ (b'(' | b'[')) => {
-                let close = if open == b'(' { b')' } else { b']' };
-                self.i += 1;
-                let mut items = Vec::new();
-                loop {
-                    if self.peek() == Some(close) {
-                        self.i += 1;
-                        return Ok(PyVal::Seq(items));
-                    }
-                    items.push(self.value(depth + 1)?);
-                    match self.peek() {
-                        Some(b',') => self.i += 1,
-                        Some(c) if c == close => {}
-                        _ => return Err("expected `,` or a closing bracket".into()),
-                    }
-                }
-            }
-            Some(q @ (b'\'' | b'"')) => {
-                self.i += 1;
-                let start = self.i;
-                while self.i < self.s.len() && self.s[self.i] != q {
-                    // Escapes never occur in the values that matter; skip the escaped byte so
-                    // that an escaped quote does not end the string early.
-                    self.i += if self.s[self.i] == b'\\' { 2 } else { 1 };
-                }
-                if self.i >= self.s.len() {
-                    return Err("unterminated string".into());
-                }
-                let text = String::from_utf8_lossy(&self.s[start..self.i]).into_owned();
-                self.i += 1;
-                Ok(PyVal::Str(text))
-            }
-            Some(c) if c.is_ascii_digit() || c == b'-' => {
-                let start = self.i;
-                self.i += 1;
-                while self.i < self.s.len() && self.s[self.i].is_ascii_digit() {
-                    self.i += 1;
-                }
-                let n = std::str::from_utf8(&self.s[start..self.i])
-                    .ok()
-                    .and_then(|t| t.parse::<i64>().ok())
-                    .ok_or_else(|| "integer out of range".to_string())?;
-                // Python 2 wrote long integers as `3L`.
-                if self.s.get(self.i) == Some(&b'L') {
-                    self.i += 1;
-                }
-                Ok(PyVal::Int(n))
-            }
-            Some(_) => {
-                for (word, v) in [("True", true), ("False", false)] {
-                    if self.s[self.i..].starts_with(word.as_bytes()) {
-                        self.i += word.len();
-                        return Ok(PyVal::Bool(v));
-                    }
-                }
-                Err(format!("unexpected text at byte {}", self.i))
-            }
-            None => Err("unexpected end".into()),
-        }
-    }
+    let mut data = &bytes[header.data_start.min(bytes.len())..];
+    header.check_len(data.len() as u64, what)?;
+    header.read(&mut data, what)
 }
 
 /// An open `.npz` archive.
@@ -453,6 +343,22 @@ fn zip_error(path: &Path, e: ZipError) -> Error {
     }
 }
 
+/// Reads the header of an archive member, leaving `member` at its first data byte.
+fn member_header(member: &mut dyn Read, what: &Path) -> Result<Header> {
+    let mut buf = Vec::with_capacity(256);
+    member
+        .take(12)
+        .read_to_end(&mut buf)
+        .map_err(|e| Error::io(what, e))?;
+    let (prefix, len, _) = parse_prefix(&buf, what)?;
+    let more = (prefix + len).saturating_sub(buf.len()) as u64;
+    member
+        .take(more)
+        .read_to_end(&mut buf)
+        .map_err(|e| Error::io(what, e))?;
+    parse_header(&buf, what)
+}
+
 impl NpzArchive {
     /// The archive this was opened from.
     pub fn path(&self) -> &Path {
@@ -469,52 +375,45 @@ impl NpzArchive {
         self.names.iter().any(|n| n == name)
     }
 
-    /// The path used in messages about one member.
-    fn member_path(&self, name: &str) -> PathBuf {
-        self.path.join(format!("{name}.npy"))
-    }
-
     /// The shape of array `name` from its header alone, or `None` if absent. Reads only the
     /// first bytes of the member, so checking the shape of a large array that is otherwise
     /// unused costs no memory.
     pub fn shape(&mut self, name: &str) -> Result<Option<Vec<usize>>> {
-        let what = self.member_path(name);
+        let what = self.path.join(format!("{name}.npy"));
         let mut member = match self.zip.by_name(&format!("{name}.npy")) {
             Ok(m) => m,
             Err(ZipError::FileNotFound) => return Ok(None),
             Err(e) => return Err(zip_error(&self.path, e)),
         };
-        let mut buf = Vec::with_capacity(256);
-        (&mut member)
-            .take(12)
-            .read_to_end(&mut buf)
-            .map_err(|e| Error::io(&what, e))?;
-        let (prefix, len, _) = parse_prefix(&buf, &what)?;
-        let total = prefix + len;
-        let more = total.saturating_sub(buf.len()) as u64;
-        (&mut member)
-            .take(more)
-            .read_to_end(&mut buf)
-            .map_err(|e| Error::io(&what, e))?;
-        Ok(Some(parse_header(&buf, &what)?.shape))
+        Ok(Some(member_header(&mut member, &what)?.shape))
     }
 
     /// Reads array `name` (member `<name>.npy`) converted to f32, or `None` if absent.
+    ///
+    /// The elements are decoded straight from the (inflating) member stream, so the member's
+    /// bytes are never held beside the array. Its declared size must match the shape before
+    /// anything is read, and the stream must end where the array does (which also makes the
+    /// zip crate check the member's CRC).
     pub fn read(&mut self, name: &str) -> Result<Option<NpyArray>> {
-        let what = self.member_path(name);
+        let what = self.path.join(format!("{name}.npy"));
         let mut member = match self.zip.by_name(&format!("{name}.npy")) {
             Ok(m) => m,
             Err(ZipError::FileNotFound) => return Ok(None),
             Err(e) => return Err(zip_error(&self.path, e)),
         };
-        // The declared size is only a hint: a corrupt archive must not make us reserve
-        // gigabytes up front, so the reservation is capped and the vector grows as needed.
-        let hint = member.size().min(1 << 28) as usize;
-        let mut bytes = Vec::with_capacity(hint);
-        member
-            .read_to_end(&mut bytes)
-            .map_err(|e| Error::io(&what, e))?;
-        read_npy(&bytes, &what).map(Some)
+        let declared = member.size();
+        let header = member_header(&mut member, &what)?;
+        header.check_len(declared.saturating_sub(header.data_start as u64), &what)?;
+        let mut stream = BufReader::new(member);
+        let array = header.read(&mut stream, &what)?;
+        let mut rest = [0u8; 1];
+        match stream.read(&mut rest).map_err(|e| Error::io(&what, e))? {
+            0 => Ok(Some(array)),
+            _ => Err(Error::format(
+                &what,
+                "holds more data than its declared size: the archive is corrupt",
+            )),
+        }
     }
 }
 
@@ -651,7 +550,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn fortran_big_endian_and_truncation_are_clear_errors() {
+    fn fortran_dtype_and_truncation_are_clear_errors() {
         let err = read_npy(&npy("<f4", true, &[2, 3], &f4(&[0.0; 6]), 1), p())
             .unwrap_err()
             .to_string();
@@ -659,10 +558,13 @@ pub(crate) mod tests {
             err.contains("t.npz/a.npy") && err.contains("Fortran"),
             "{err}"
         );
-        let err = read_npy(&npy(">f4", false, &[1], &[0; 4], 1), p())
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("big-endian"), "{err}");
+        // Big-endian arrays (`>f4`, as saved on a big-endian machine) are swapped by npyz.
+        let be: Vec<u8> = [1.5f32, -2.0]
+            .iter()
+            .flat_map(|x| x.to_be_bytes())
+            .collect();
+        let a = read_npy(&npy(">f4", false, &[2], &be, 1), p()).unwrap();
+        assert_eq!(a.data, vec![1.5, -2.0]);
         let err = read_npy(&npy("<c8", false, &[1], &[0; 8], 1), p())
             .unwrap_err()
             .to_string();
@@ -678,6 +580,19 @@ pub(crate) mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("not a NumPy .npy array"), "{err}");
+        let err = read_npy(&npy("|b1", false, &[2], &[0, 2], 1), p())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("invalid value for bool: 2"), "{err}");
+        // The header is a literal the parser recurses into: deep garbage stops before it.
+        let mut deep = npy("<f4", false, &[1], &[0; 4], 1);
+        deep[10..10 + 40].copy_from_slice(&[b'['; 40]);
+        let err = read_npy(&deep, p()).unwrap_err().to_string();
+        assert!(err.contains("nested too deeply"), "{err}");
+        let err = read_npy(&npy("<f4", false, &[1 << 40, 1 << 40], &[], 1), p())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("is too large"), "{err}");
         let mut v4 = npy("<f4", false, &[1], &[0; 4], 2);
         v4[6] = 4;
         let err = read_npy(&v4, p()).unwrap_err().to_string();
@@ -709,6 +624,18 @@ pub(crate) mod tests {
             assert_eq!(z.read("missing").unwrap(), None);
             assert_eq!(z.shape("missing").unwrap(), None);
         }
+        // A member whose declared size does not fit its shape is refused before it is read.
+        let short = dir.path().join("short.npz");
+        write_npz(
+            &short,
+            &[("a", npy("<f4", false, &[1000], &f4(&[1.0; 10]), 1))],
+            true,
+        );
+        let err = open_npz(&short).unwrap().read("a").unwrap_err().to_string();
+        assert!(
+            err.contains("holds 40 data bytes, but shape [1000] of 4 needs 4000"),
+            "{err}"
+        );
         let bad = dir.path().join("bad.npz");
         std::fs::write(&bad, b"not a zip").unwrap();
         let err = open_npz(&bad).err().unwrap().to_string();
