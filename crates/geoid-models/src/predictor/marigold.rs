@@ -7,7 +7,7 @@ use tch::{Kind, Tensor};
 
 use super::model::{IntrinsicModel, Pass, PredictorOptions, Prepared};
 use crate::error::Result;
-use crate::io::{to_map, PhotoEncoding};
+use crate::io::to_map;
 use crate::pipelines::marigold::{Marigold, MATERIAL_GAMMA};
 use crate::processing::srgb_to_linear;
 use crate::schedulers::DdimScheduler;
@@ -33,10 +33,6 @@ pub fn marigold_maps(prediction: &Tensor) -> Result<[Map; 3]> {
 }
 
 impl IntrinsicModel for Marigold {
-    fn encoding(&self) -> PhotoEncoding {
-        PhotoEncoding::Display
-    }
-
     fn precision(&self) -> Kind {
         self.kind()
     }

@@ -105,8 +105,10 @@ impl Prepared {
 
 /// A base intrinsic predictor (Marigold IID Appearance, RGB<->X, the pixel model).
 pub trait IntrinsicModel: Debug {
-    /// The encoding it takes its photos in.
-    fn encoding(&self) -> PhotoEncoding;
+    /// The encoding it takes its photos in: as displayed (sRGB) unless it says otherwise.
+    fn encoding(&self) -> PhotoEncoding {
+        PhotoEncoding::Display
+    }
     /// The precision its networks run in.
     fn precision(&self) -> Kind;
     /// DDIM steps when none are asked for.

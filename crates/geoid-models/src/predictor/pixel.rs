@@ -7,7 +7,7 @@ use tch::{Kind, Tensor};
 
 use super::model::{IntrinsicModel, Pass, PredictorOptions, Prepared};
 use crate::error::{Error, Result};
-use crate::io::{to_map, PhotoEncoding};
+use crate::io::to_map;
 use crate::pipelines::pixel::{linear_maps, PixelIid, PREDICTION_CHANNELS};
 use crate::schedulers::DdimScheduler;
 
@@ -26,10 +26,6 @@ pub fn pixel_maps(out: &Tensor) -> Result<[Map; 3]> {
 }
 
 impl IntrinsicModel for PixelIid {
-    fn encoding(&self) -> PhotoEncoding {
-        PhotoEncoding::Display
-    }
-
     fn precision(&self) -> Kind {
         self.kind()
     }
