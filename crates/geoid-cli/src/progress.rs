@@ -27,3 +27,39 @@ pub fn bar(len: u64, message: &str) -> ProgressBar {
     pb.set_message(message.to_string());
     pb
 }
+
+/// The library's progress as bars and spinners on stderr: a spinner for a task without a
+/// count, a bar for one with.
+#[derive(Default)]
+pub struct Bars {
+    current: Option<ProgressBar>,
+}
+
+impl geoid_method::progress::Progress for Bars {
+    fn start(&mut self, label: &str, total: Option<usize>) {
+        self.finish();
+        self.current = Some(match total {
+            Some(n) => bar(n as u64, label),
+            None => spinner(label),
+        });
+    }
+
+    fn message(&mut self, text: &str) {
+        if let Some(pb) = &self.current {
+            pb.set_message(text.to_string());
+        }
+    }
+
+    fn step(&mut self, text: &str) {
+        if let Some(pb) = &self.current {
+            pb.set_message(text.to_string());
+            pb.inc(1);
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(pb) = self.current.take() {
+            pb.finish_and_clear();
+        }
+    }
+}

@@ -256,7 +256,7 @@ impl Geometry {
             )));
         }
         py.detach(|| {
-            let inner = geoid_cli::inputs::read_geometry(&path, depth_maps.as_deref())
+            let inner = geoid_method::inputs::read_geometry(&path, depth_maps.as_deref())
                 .map_err(any_err)?
                 .into_shared();
             Ok(Geometry { inner })
@@ -441,7 +441,7 @@ impl Predictions {
     #[staticmethod]
     fn read(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         py.detach(|| {
-            let inner = geoid_cli::inputs::read_predictions(&path)
+            let inner = geoid_method::inputs::read_predictions(&path)
                 .map_err(any_err)?
                 .into_shared();
             Ok(Predictions { inner })
@@ -685,6 +685,23 @@ fn run_consensus(
     })
 }
 
+/// The consensus stage of a `geoid run` output folder (OUT/geometry.safetensors and
+/// OUT/unguided/ in, OUT/consensus.safetensors out), skipped when OUT/manifest.json has it done
+/// with the same inputs and settings, as `geoid run` skips it; True when it was computed.
+#[pyfunction]
+#[pyo3(signature = (out, **settings))]
+fn run_consensus_stage(
+    py: Python<'_>,
+    out: PathBuf,
+    settings: Option<&Bound<'_, PyDict>>,
+) -> PyResult<bool> {
+    let config = config_from(settings)?;
+    py.detach(|| {
+        geoid_method::consensus::run(&out, &config, &mut geoid_method::progress::Silent)
+            .map_err(any_err)
+    })
+}
+
 /// The held-out (or all-voxel) consistency of `predictions` on the consensus's voxels, and
 /// with `truth` the quality against it (`quality`); JSON text of the shape `geoid eval --json`
 /// writes.
@@ -738,6 +755,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Predictions>()?;
     m.add_class::<Consensus>()?;
     m.add_function(wrap_pyfunction!(run_consensus, m)?)?;
+    m.add_function(wrap_pyfunction!(run_consensus_stage, m)?)?;
     m.add_function(wrap_pyfunction!(run_evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(default_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(cli, m)?)?;

@@ -9,8 +9,8 @@ use geoid_core::consensus::{file, StageSeconds, Summary};
 use geoid_core::synthetic::SyntheticConfig;
 use serde::Serialize;
 
-use crate::inputs::write_json;
 use crate::progress::bar;
+use geoid_method::inputs::write_json;
 
 /// The benchmarks that need no model (`geoid-torch` adds those of the models).
 #[derive(Subcommand)]

@@ -9,7 +9,7 @@ use geoid_core::evaluation::consistency::{consistency, ConsistencyReport, VoxelS
 use geoid_core::evaluation::quality::{quality, Quality};
 use serde::Serialize;
 
-use crate::inputs::{check_output, read_predictions, write_json};
+use geoid_method::inputs::{check_output, read_predictions, write_json};
 
 /// Cross-view consistency (MAD, lower is better) of per-view predictions on a consensus file's
 /// voxels, as the paper scores every method: for each voxel, the views where it is visible,

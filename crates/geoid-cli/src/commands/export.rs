@@ -15,7 +15,7 @@ use geoid_core::io::photos::list_images;
 use geoid_core::map::Map;
 use geoid_core::predictions::Predictions;
 
-use crate::inputs::{check_output, read_geometry, read_predictions};
+use geoid_method::inputs::{check_output, read_geometry, read_predictions};
 
 /// The export formats.
 #[derive(Subcommand)]

@@ -7,7 +7,7 @@ use anyhow::Result;
 use geoid_core::consensus::file as consensus_file;
 use geoid_core::io::photos::list_images;
 
-use crate::shard::merge;
+use geoid_method::shard::merge;
 
 /// Checks that DIR holds every view (each made with the same settings) and writes
 /// DIR/views.json and DIR/predictions.safetensors from them.

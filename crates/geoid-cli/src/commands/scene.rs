@@ -8,8 +8,8 @@ use anyhow::{Context, Result};
 use geoid_core::predictions::folder::{self, FolderWriteOptions};
 use geoid_core::{geometry, scene};
 
-use super::bench_consistency::{PerturbArgs, SimulatedArgs};
-use crate::inputs::check_output;
+use super::options::scene::{PerturbArgs, SimulatedArgs};
+use geoid_method::inputs::check_output;
 
 /// Writes OUT/geometry.safetensors (the true geometry: the true depth unprojected with the
 /// true cameras, confidence 1; or with --perturb a seeded imitation of an estimated one) and,

@@ -41,6 +41,7 @@ __all__ = [
     "Consensus",
     "ViewTargets",
     "consensus",
+    "consensus_stage",
     "evaluate",
     "grid",
     "DEFAULTS",
@@ -313,6 +314,15 @@ def consensus(geometry: Geometry, predictions: Predictions, **settings: object) 
     (median | mean). Predictions are matched to the geometry's views by name.
     """
     return Consensus(_native.run_consensus(geometry._g, predictions._p, **settings))
+
+
+def consensus_stage(out: PathLike, **settings: object) -> bool:
+    """The consensus stage of a ``geoid run`` output folder, as ``geoid run`` runs it: the
+    consensus of ``out/geometry.safetensors`` and the unguided pass in ``out/unguided/``,
+    written to ``out/consensus.safetensors`` and recorded in ``out/manifest.json``; skipped when
+    the manifest has it done with the same inputs and settings (the settings of
+    :func:`consensus`). Returns whether it was computed."""
+    return _native.run_consensus_stage(os.fspath(out), **settings)
 
 
 def evaluate(

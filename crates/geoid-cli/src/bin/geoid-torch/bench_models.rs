@@ -18,7 +18,7 @@ use geoid_models::tch::{self, nn::VarStore, Device, Tensor};
 use serde::Serialize;
 
 use geoid_cli::commands::bench::median;
-use geoid_cli::inputs::write_json;
+use geoid_method::inputs::write_json;
 
 /// Options of `geoid bench diffusion`.
 #[derive(clap::Args)]
@@ -341,7 +341,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
         median_unguided_seconds: mu,
         median_guided_seconds: mg,
         ratio: mg / mu,
-        peak_rss_mb: geoid_cli::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
+        peak_rss_mb: geoid_method::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
     };
     println!(
         "{}, {} px (latent {l}x{l}), {steps} steps: unguided {mu:.2} s, guided {mg:.2} s per view{}, ratio {:.2}, peak RSS {} MB",
@@ -435,7 +435,7 @@ pub fn vggt(a: VggtBench) -> Result<()> {
             runs: all.len(),
             median_seconds: median(all.clone()),
             all_seconds: all,
-            peak_rss_mb: geoid_cli::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
+            peak_rss_mb: geoid_method::inputs::peak_rss_bytes().map(|b| b as f64 / 1e6),
         };
         println!(
             "VGGT-1B, {s} frames of {}x{}: {:.2} s (median of {}), peak RSS {} MB",

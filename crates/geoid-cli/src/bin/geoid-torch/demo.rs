@@ -8,16 +8,17 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use clap::Parser;
 use geoid_core::consensus::file as consensus_file;
 use geoid_core::evaluation::quality::{quality, Quality};
 use geoid_core::predictions::Modality;
 use geoid_core::{geometry, scene};
 use serde::Serialize;
 
-use geoid_cli::commands::bench_consistency::PerturbArgs;
-use geoid_cli::inputs::{check_output, read_predictions, write_json};
+use geoid_cli::commands::options::scene::PerturbArgs;
 use geoid_cli::plot::{Figure, Panel, Series};
+use geoid_cli::progress::Bars;
+use geoid_method::config::{ModelName, RunConfig};
+use geoid_method::inputs::{check_output, read_predictions, write_json};
 
 /// Writes `OUT/geometry.safetensors` (the perturbed geometry), `OUT/v<V>/` (one `geoid run` per
 /// view count: predictions, consensus, report.html), OUT/demo.md and demo.json (the table),
@@ -34,17 +35,10 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', default_value = "4,8,16")]
     pub views: Vec<usize>,
     /// cpu, cuda, cuda:N or auto.
-    #[arg(long, default_value = "auto")]
+    #[arg(long, default_value_t = geoid_method::config::ModelSettings::default().device)]
     pub device: String,
     #[command(flatten)]
     pub perturb: PerturbArgs,
-}
-
-/// `geoid run` with its own defaults, parsed from an argument list.
-#[derive(Parser)]
-struct RunCommand {
-    #[command(flatten)]
-    args: crate::run::Args,
 }
 
 #[derive(Serialize)]
@@ -77,21 +71,13 @@ pub fn run(a: Args) -> Result<()> {
     for &v in &a.views {
         let out = a.out.join(format!("v{v}"));
         eprintln!("== {v} views ==");
-        let args = [
-            "run".into(),
-            a.scene.join("images").into_os_string(),
-            "--out".into(),
-            out.clone().into_os_string(),
-            "--geometry".into(),
-            geo_path.clone().into_os_string(),
-            "--model".into(),
-            "pixel".into(),
-            "--views".into(),
-            v.to_string().into(),
-            "--device".into(),
-            a.device.clone().into(),
-        ];
-        crate::run::run(RunCommand::try_parse_from(args)?.args)?;
+        let mut cfg = RunConfig::new(a.scene.join("images"), &out);
+        cfg.geometry = Some(geo_path.clone());
+        cfg.model.model = ModelName::Pixel;
+        cfg.model.device.clone_from(&a.device);
+        cfg.views = Some(v);
+        let outcome = geoid_method::run::run(&cfg, &mut Bars::default())?;
+        geoid_cli::outcome::print(&outcome, &out);
         let c = consensus_file::read(&out.join("consensus.safetensors"))?;
         let gt = truth.clone().matched_to(&c.views, &a.scene.join("gt"))?;
         let score = |dir: &str| -> Result<(BTreeMap<String, f64>, Quality)> {

@@ -5,55 +5,20 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
+use geoid_cli::commands::options::model::ModelArgs;
+use geoid_cli::commands::options::subset::ViewSubsetArgs;
+use geoid_cli::commands::options::GuideArgs;
+use geoid_cli::progress::bar;
 use geoid_core::consensus::file as consensus_file;
-use geoid_models::guidance::{GuidanceConfig, OptimizerKind};
-use geoid_models::predictor::PredictorKind;
+use geoid_core::io::manifest::Fingerprint;
+use geoid_method::config::{GuideSettings, ModelSettings};
+use geoid_method::inputs::{check_output, write_json};
+use geoid_method::predictor::images_fingerprint;
+use geoid_method::shard::{restrict_consensus, ViewSubset};
 use serde::Serialize;
 
-use crate::predict::{images_fingerprint, model_fingerprint, summary_name, write_pass, ModelArgs};
-use geoid_cli::commands::options::{GuideArgs, Optimizer};
-use geoid_cli::inputs::{check_output, write_json};
-use geoid_cli::progress::bar;
-use geoid_cli::shard::{restrict_consensus, ViewSubset};
-use geoid_core::io::manifest::Fingerprint;
-
-/// The sampler's settings from the command line's.
-pub trait GuideConfig {
-    /// The sampler's config for the predictor `kind` sampling in `steps` steps; refused when
-    /// it would guide none of them.
-    fn config(&self, kind: PredictorKind, steps: usize) -> Result<GuidanceConfig>;
-}
-
-impl GuideConfig for GuideArgs {
-    fn config(&self, kind: PredictorKind, steps: usize) -> Result<GuidanceConfig> {
-        if !(0.0..=1.0).contains(&self.guide_from) {
-            bail!("--guide-from {} must lie in [0, 1]", self.guide_from);
-        }
-        let lr = self.lr.unwrap_or(kind.paper_lr());
-        if !(lr.is_finite() && lr > 0.0) {
-            bail!("--lr {lr} must be a positive number");
-        }
-        let cfg = GuidanceConfig {
-            optimizer: match self.optimizer {
-                Optimizer::Adam => OptimizerKind::Adam,
-                Optimizer::Sgd => OptimizerKind::Sgd,
-            },
-            lr,
-            guide_from: self.guide_from,
-            grad_through_unet: self.grad_through_unet,
-        };
-        // The guided maps would be the unguided ones, reported as a 0 % change.
-        if !(0..steps).any(|k| cfg.guided(k, steps)) {
-            bail!(
-                "--steps {steps} with --guide-from {} guides no step (step k of N is guided when k >= guide-from x N); \
-                 take more steps or a smaller --guide-from",
-                self.guide_from
-            );
-        }
-        Ok(cfg)
-    }
-}
+use crate::predict::{summary_name, write_pass};
 
 /// Writes OUT like `geoid predict` does, plus OUT/guide.json (settings, per-view target
 /// counts and the loss at every guided step); with --shard or --view-names only those views'
@@ -74,7 +39,7 @@ pub struct Args {
     #[command(flatten)]
     pub guide: GuideArgs,
     #[command(flatten)]
-    pub subset: ViewSubset,
+    pub subset: ViewSubsetArgs,
 }
 
 #[derive(Serialize)]
@@ -108,19 +73,21 @@ struct Summary {
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
     check_output(&a.out, &[&a.images, &a.consensus])?;
-    let (steps, resolution) = a.model.paper_steps_and_resolution();
-    let cfg = a.guide.config(a.model.kind(), steps)?;
-    let png = a.model.png()?;
-    let opts = a.model.options(true, 1, 1)?;
+    let m = ModelSettings::from(&a.model);
+    let subset = ViewSubset::from(&a.subset);
+    let (steps, resolution) = m.paper_steps_and_resolution();
+    let cfg = GuideSettings::from(&a.guide).config(m.kind(), steps)?;
+    let png = m.png()?;
+    let opts = m.options(true, 1, 1)?;
     let consensus = consensus_file::read(&a.consensus)?;
     let names: Vec<String> = consensus.views.iter().map(|v| v.name.clone()).collect();
-    let picked = a.subset.pick(&names)?;
+    let picked = subset.pick(&names)?;
     let consensus = restrict_consensus(consensus, &picked);
-    let mut l = a.model.load(&a.images)?;
+    let mut l = m.load(&a.images)?;
     let key = Fingerprint::new()
         .path(&a.consensus)?
         .str(&images_fingerprint(&l.images)?.hex())
-        .str(&model_fingerprint(&a.model, steps, resolution, &opts)?.hex())
+        .str(&m.fingerprint(steps, resolution, &opts)?.hex())
         .str(&format!("{cfg:?}"))
         .hex();
     let t0 = Instant::now();
@@ -138,7 +105,7 @@ pub fn run(a: Args) -> Result<()> {
         &out,
         png,
         &key,
-        (!a.subset.is_some()).then_some(names.as_slice()),
+        (!subset.is_some()).then_some(names.as_slice()),
     )?;
     let n = views.len().max(1);
     let summary = Summary {
@@ -170,14 +137,14 @@ pub fn run(a: Args) -> Result<()> {
             })
             .collect(),
     };
-    write_json(&a.out.join(summary_name("guide", &a.subset)), &summary)?;
+    write_json(&a.out.join(summary_name("guide", &subset)), &summary)?;
     eprintln!(
         "{} views guided in {seconds_guide:.1} s ({:.2} s per view); predictions in {}",
         summary.views.len(),
         summary.seconds_per_view,
         a.out.display()
     );
-    if a.subset.is_some() {
+    if subset.is_some() {
         eprintln!(
             "once every shard is done: geoid merge {} --consensus {}",
             a.out.display(),

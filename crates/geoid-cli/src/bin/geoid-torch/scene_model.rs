@@ -10,14 +10,12 @@ use geoid_cli::progress::bar;
 use geoid_core::consensus::Consensus;
 use geoid_core::predictions::Predictions;
 use geoid_core::scene::Scene;
+use geoid_method::config::{GuideSettings, ModelName};
 use geoid_models::device::{parse_device, Precision};
 use geoid_models::guidance::GuidanceConfig;
 use geoid_models::predict::{list_images, InputImage, NoiseSource};
 use geoid_models::predictor::{model_root, Predictor, PredictorOptions};
 use serde::Serialize;
-
-use crate::guide::GuideConfig;
-use crate::predict::ModelKind;
 
 /// The benchmark's [`geoid_cli::commands::bench_consistency::LoadModel`]: `model` for the scene's photos.
 pub fn load(a: &ConsistencyBench, model: Model, scene: &Scene) -> Result<Box<dyn SceneModel>> {
@@ -56,7 +54,7 @@ struct Runner {
 impl Runner {
     /// Loads `model` with the benchmark's settings and finds the scene's photos.
     fn load(a: &ConsistencyBench, model: Model, scene: &Scene) -> Result<Self> {
-        let kind = model.kind();
+        let kind = ModelName::from(model).kind();
         let device = parse_device(&a.device)?;
         let root = model_root(kind, a.weights.as_deref(), None)?;
         let predictor = Predictor::load(kind, &root, device, Precision::F32, None)?;
@@ -88,7 +86,7 @@ impl Runner {
                 .unwrap_or_else(|| kind.hub_id().unwrap_or("embedded").to_string()),
             images,
             opts,
-            guidance: a.guide.config(kind, steps)?,
+            guidance: GuideSettings::from(&a.guide).config(kind, steps)?,
             noise_seed: a.noise_seed,
             seconds_guided: 0.0,
             guided_views: 0,

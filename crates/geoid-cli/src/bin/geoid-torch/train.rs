@@ -7,9 +7,9 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use geoid_models::training::{self, dataset, TrainConfig};
 
-use geoid_cli::inputs::{check_output, write_json};
 use geoid_cli::plot::{Figure, Panel, Series};
 use geoid_cli::progress::bar;
+use geoid_method::inputs::{check_output, write_json};
 
 /// Options of `geoid train`.
 #[derive(clap::Args)]

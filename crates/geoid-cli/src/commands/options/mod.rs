@@ -1,8 +1,16 @@
-//! Argument groups that engine-free commands share with the model commands (`geoid bench
+//! Argument groups shared by several commands, each a thin clap face of a settings type of
+//! `geoid-method` (its defaults are the library's), so that no command takes its arguments from
+//! another. The engine-free commands and the model commands share them (`geoid bench
 //! consistency --model` runs a predictor through `geoid-torch`, but its options are parsed and
 //! shown by both binaries).
 
-use geoid_core::guidance::GUIDE_FROM;
+pub mod consensus;
+pub mod model;
+pub mod scene;
+pub mod subset;
+pub mod vggt;
+
+use geoid_method::config::{self, GuideSettings, ModelName};
 
 /// The predictors.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -37,9 +45,33 @@ pub struct GuideArgs {
     #[arg(long)]
     pub lr: Option<f64>,
     /// Share of the steps left unguided at the start (paper: guidance on the last 80 %).
-    #[arg(long, default_value_t = GUIDE_FROM)]
+    #[arg(long, default_value_t = GuideSettings::default().guide_from)]
     pub guide_from: f64,
     /// Backpropagate through the UNet (true) or treat its output as a constant (false).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub grad_through_unet: bool,
+}
+
+impl From<Model> for ModelName {
+    fn from(m: Model) -> Self {
+        match m {
+            Model::MarigoldIidAppearance => ModelName::MarigoldIidAppearance,
+            Model::Rgbx => ModelName::Rgbx,
+            Model::Pixel => ModelName::Pixel,
+        }
+    }
+}
+
+impl From<&GuideArgs> for GuideSettings {
+    fn from(a: &GuideArgs) -> Self {
+        GuideSettings {
+            optimizer: match a.optimizer {
+                Optimizer::Adam => config::Optimizer::Adam,
+                Optimizer::Sgd => config::Optimizer::Sgd,
+            },
+            lr: a.lr,
+            guide_from: a.guide_from,
+            grad_through_unet: a.grad_through_unet,
+        }
+    }
 }

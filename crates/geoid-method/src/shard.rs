@@ -36,7 +36,7 @@ pub const VIEW_FILE: &str = "view.json";
 const STAGING_PREFIX: &str = ".stage-";
 
 /// Shard K of N (1-based): a contiguous run of the views in their sorted order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Shard {
     /// Which shard, 1..=count.
     pub index: usize,
@@ -85,16 +85,13 @@ impl Shard {
 }
 
 /// Which of a stage's views this process computes: all (the default), one shard, or a list.
-#[derive(clap::Args, Clone, Debug, Default)]
+/// A scheduler (the Ray driver, N machines sharing the output folder) splits a pass this way;
+/// the next stage, or `geoid merge`, checks every view is there and writes the combined files.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ViewSubset {
-    /// Compute only shard K of N of the views (1-based; contiguous in name order), writing just
-    /// their folders, so that N processes - on N machines sharing the output folder - split
-    /// the pass. A merge (`geoid merge`, or the next stage of `geoid run`) then checks every
-    /// view is there and writes the combined files.
-    #[arg(long, value_name = "K/N", conflicts_with = "view_names")]
+    /// Shard K of N of the views (contiguous in name order).
     pub shard: Option<Shard>,
-    /// Compute only these views (comma-separated image stems), like --shard.
-    #[arg(long, value_name = "LIST")]
+    /// These views (comma-separated image stems).
     pub view_names: Option<String>,
 }
 

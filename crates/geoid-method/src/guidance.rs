@@ -1,0 +1,39 @@
+//! Phase 3's sampler settings from a run's: the paper's learning rate for the predictor unless
+//! one is given, refused when they would guide no step (the guided maps would be the unguided
+//! ones, reported as a 0 % change).
+
+use anyhow::{bail, Result};
+use geoid_models::guidance::{GuidanceConfig, OptimizerKind};
+use geoid_models::predictor::PredictorKind;
+
+use crate::config::{GuideSettings, Optimizer};
+
+impl GuideSettings {
+    /// The sampler's config for the predictor `kind` sampling in `steps` steps.
+    pub fn config(&self, kind: PredictorKind, steps: usize) -> Result<GuidanceConfig> {
+        if !(0.0..=1.0).contains(&self.guide_from) {
+            bail!("--guide-from {} must lie in [0, 1]", self.guide_from);
+        }
+        let lr = self.lr.unwrap_or(kind.paper_lr());
+        if !(lr.is_finite() && lr > 0.0) {
+            bail!("--lr {lr} must be a positive number");
+        }
+        let cfg = GuidanceConfig {
+            optimizer: match self.optimizer {
+                Optimizer::Adam => OptimizerKind::Adam,
+                Optimizer::Sgd => OptimizerKind::Sgd,
+            },
+            lr,
+            guide_from: self.guide_from,
+            grad_through_unet: self.grad_through_unet,
+        };
+        if !(0..steps).any(|k| cfg.guided(k, steps)) {
+            bail!(
+                "--steps {steps} with --guide-from {} guides no step (step k of N is guided when k >= guide-from x N); \
+                 take more steps or a smaller --guide-from",
+                self.guide_from
+            );
+        }
+        Ok(cfg)
+    }
+}
