@@ -13,7 +13,7 @@ use crate::stage::Stage;
 
 /// VGGT-1B's Hugging Face id: the geometry's default weights. The same string as
 /// `geoid_models::pipelines::vggt::VGGT_1B`, kept here so that the settings build without
-/// libtorch (a test of the `models` build checks they agree).
+/// libtorch (a test of geoid-method-models checks they agree).
 pub const VGGT_1B: &str = "facebook/VGGT-1B";
 
 /// VGGT's default grid width, as `geoid_models::pipelines::vggt::WIDTH` (checked the same way).

@@ -4,9 +4,8 @@
 //! plain data. The CLI, the demo, the Python package and a Ray driver call this and write no
 //! stage logic of their own; the library prints nothing (progress goes through [`progress`]).
 //!
-//! The stages that run a model (VGGT, the passes) and the whole run are behind the `models`
-//! feature; without it the consensus and evaluation stages, the manifest, the lock and the
-//! shard merge build with nothing but Rust.
+//! The stages that run a model (VGGT, the passes) and the whole run are in
+//! `geoid-method-models`, over this crate; this one builds with nothing but Rust.
 
 pub mod config;
 pub mod consensus;
@@ -20,12 +19,3 @@ pub mod report;
 pub mod resume;
 pub mod shard;
 pub mod stage;
-
-#[cfg(feature = "models")]
-pub mod geometry;
-#[cfg(feature = "models")]
-pub mod guidance;
-#[cfg(feature = "models")]
-pub mod predictor;
-#[cfg(feature = "models")]
-pub mod run;

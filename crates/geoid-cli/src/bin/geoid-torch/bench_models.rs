@@ -13,7 +13,8 @@ use geoid_models::models::unet::{UNet2DConditionModel, UNetConfig};
 use geoid_models::models::vae::{AutoencoderKL, VaeConfig};
 use geoid_models::predictor::{Predictor, PredictorKind};
 
-use crate::predict::ModelKind;
+use geoid_method::config::ModelName;
+use geoid_method_models::predictor::Kind as _;
 use geoid_models::tch::{self, nn::VarStore, Device, Tensor};
 use serde::Serialize;
 
@@ -206,7 +207,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
     if a.runs == 0 || a.size % 8 != 0 || a.size <= 0 {
         bail!("--runs must be at least 1 and --size a positive multiple of 8");
     }
-    if a.size > 256 && a.model.kind() == PredictorKind::Pixel {
+    if a.size > 256 && ModelName::from(a.model).kind() == PredictorKind::Pixel {
         tracing::warn!(
             "the pixel model was trained at 96 px; {} px times it far from its use",
             a.size
@@ -216,7 +217,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
     let precision = Precision::parse(&a.precision)?;
     check_precision(device, precision)?;
     tch::manual_seed(0);
-    let kind = a.model.kind();
+    let kind = ModelName::from(a.model).kind();
     let steps = a.steps.unwrap_or(kind.paper_steps());
     let model = match kind {
         PredictorKind::Marigold => Predictor::Marigold(Marigold::random(device, precision)?),

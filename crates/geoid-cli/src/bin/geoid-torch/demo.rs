@@ -76,7 +76,7 @@ pub fn run(a: Args) -> Result<()> {
         cfg.model.model = ModelName::Pixel;
         cfg.model.device.clone_from(&a.device);
         cfg.views = Some(v);
-        let outcome = geoid_method::run::run(&cfg, &mut Bars::default())?;
+        let outcome = geoid_method_models::run::run(&cfg, &mut Bars::default())?;
         geoid_cli::outcome::print(&outcome, &out);
         let c = consensus_file::read(&out.join("consensus.safetensors"))?;
         let gt = truth.clone().matched_to(&c.views, &a.scene.join("gt"))?;

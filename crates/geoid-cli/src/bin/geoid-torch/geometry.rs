@@ -10,6 +10,7 @@ use geoid_cli::progress::Bars;
 use geoid_core::geometry::{self, Geometry};
 use geoid_method::config::VGGT_1B;
 use geoid_method::inputs::check_output;
+use geoid_method_models::geometry::Vggt as _;
 use geoid_models::predict::list_images;
 
 /// Writes OUT (geometry.safetensors: world points, confidences, depth, cameras, and the map of

@@ -14,8 +14,9 @@ use geoid_core::consensus::file as consensus_file;
 use geoid_core::io::manifest::Fingerprint;
 use geoid_method::config::{GuideSettings, ModelSettings};
 use geoid_method::inputs::{check_output, write_json};
-use geoid_method::predictor::images_fingerprint;
 use geoid_method::shard::{restrict_consensus, ViewSubset};
+use geoid_method_models::guidance::Guidance as _;
+use geoid_method_models::predictor::{images_fingerprint, Model as _};
 use serde::Serialize;
 
 use crate::predict::{summary_name, write_pass};

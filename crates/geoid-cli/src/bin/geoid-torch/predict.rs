@@ -11,8 +11,8 @@ use geoid_cli::progress::bar;
 use geoid_core::io::image::PngBits;
 use geoid_method::config::ModelSettings;
 use geoid_method::inputs::{check_output, write_json};
-use geoid_method::predictor::images_fingerprint;
 use geoid_method::shard::{merge, write_views, ViewSubset};
+use geoid_method_models::predictor::{images_fingerprint, Model as _};
 use geoid_models::predict::{InputImage, PredictOutput};
 use serde::Serialize;
 

@@ -117,7 +117,7 @@ impl From<Args> for RunConfig {
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
     let cfg = RunConfig::from(a);
-    let outcome = geoid_method::run::run(&cfg, &mut Bars::default())?;
+    let outcome = geoid_method_models::run::run(&cfg, &mut Bars::default())?;
     geoid_cli::outcome::print(&outcome, &cfg.out);
     Ok(())
 }

@@ -11,6 +11,8 @@ use geoid_core::consensus::Consensus;
 use geoid_core::predictions::Predictions;
 use geoid_core::scene::Scene;
 use geoid_method::config::{GuideSettings, ModelName};
+use geoid_method_models::guidance::Guidance as _;
+use geoid_method_models::predictor::Kind as _;
 use geoid_models::device::{parse_device, Precision};
 use geoid_models::guidance::GuidanceConfig;
 use geoid_models::predict::{list_images, InputImage, NoiseSource};

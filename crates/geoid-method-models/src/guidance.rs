@@ -6,11 +6,16 @@ use anyhow::{bail, Result};
 use geoid_models::guidance::{GuidanceConfig, OptimizerKind};
 use geoid_models::predictor::PredictorKind;
 
-use crate::config::{GuideSettings, Optimizer};
+use geoid_method::config::{GuideSettings, Optimizer};
 
-impl GuideSettings {
+/// The sampler's settings of a run's.
+pub trait Guidance {
     /// The sampler's config for the predictor `kind` sampling in `steps` steps.
-    pub fn config(&self, kind: PredictorKind, steps: usize) -> Result<GuidanceConfig> {
+    fn config(&self, kind: PredictorKind, steps: usize) -> Result<GuidanceConfig>;
+}
+
+impl Guidance for GuideSettings {
+    fn config(&self, kind: PredictorKind, steps: usize) -> Result<GuidanceConfig> {
         if !(0.0..=1.0).contains(&self.guide_from) {
             bail!("--guide-from {} must lie in [0, 1]", self.guide_from);
         }

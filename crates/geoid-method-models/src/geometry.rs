@@ -14,14 +14,30 @@ use geoid_models::pipelines::vggt::{config_beside, preprocess, weights_file, Mod
 use geoid_models::predict::InputImage;
 use geoid_models::tch::Device;
 
-use crate::config::{GridMode, VggtSettings};
-use crate::inputs::read_geometry;
-use crate::progress::Progress;
+use geoid_method::config::{GridMode, VggtSettings};
+use geoid_method::inputs::read_geometry;
+use geoid_method::progress::Progress;
 
-impl VggtSettings {
+/// VGGT as the settings ask for it.
+pub trait Vggt {
     /// The model config of the weights file `weights`: the one asked for, else the
     /// `config.json` beside the weights (the Hub repo's), else VGGT-1B's.
-    pub fn model_config(&self, weights: &Path) -> Result<VggtConfig> {
+    fn model_config(&self, weights: &Path) -> Result<VggtConfig>;
+    /// The precision VGGT runs at on `device`.
+    fn precision_on(&self, device: Device) -> Result<Precision>;
+    /// Runs VGGT on `images`.
+    fn run(
+        &self,
+        device: &str,
+        images: &[InputImage],
+        progress: &mut dyn Progress,
+    ) -> Result<Geometry>;
+}
+
+impl Vggt for VggtSettings {
+    /// The model config of the weights file `weights`: the one asked for, else the
+    /// `config.json` beside the weights (the Hub repo's), else VGGT-1B's.
+    fn model_config(&self, weights: &Path) -> Result<VggtConfig> {
         match self.config.clone().or_else(|| config_beside(weights)) {
             Some(path) => Ok(VggtConfig::from_file(&path)?),
             None => Ok(VggtConfig::vggt_1b()),
@@ -29,7 +45,7 @@ impl VggtSettings {
     }
 
     /// The precision VGGT runs at on `device`.
-    pub fn precision_on(&self, device: Device) -> Result<Precision> {
+    fn precision_on(&self, device: Device) -> Result<Precision> {
         let p = match self.precision.as_str() {
             "auto" => vggt_default_precision(device),
             other => Precision::parse(other)?,
@@ -39,7 +55,7 @@ impl VggtSettings {
     }
 
     /// Runs VGGT on `images`.
-    pub fn run(
+    fn run(
         &self,
         device: &str,
         images: &[InputImage],
@@ -160,7 +176,7 @@ pub fn key(
 
 #[cfg(test)]
 mod tests {
-    use crate::config::{VGGT_1B, VGGT_WIDTH};
+    use geoid_method::config::{VGGT_1B, VGGT_WIDTH};
 
     #[test]
     fn the_engine_free_defaults_are_the_pipelines() {

@@ -12,26 +12,26 @@ use geoid_core::geometry as geometry_file;
 use geoid_core::io::manifest::Fingerprint;
 use geoid_models::predict::{list_images, InputImage, PredictOutput};
 
-use crate::config::RunConfig;
-use crate::consensus;
-use crate::evaluation::{self, RunSettings};
-use crate::geometry;
-use crate::inputs::check_output;
-use crate::lock::lock_output;
-use crate::outcome::RunOutcome;
-use crate::pass::{Pass, ViewMaps};
-use crate::predictor::{images_fingerprint, Loaded};
-use crate::progress::Progress;
-use crate::resume::{not_done, Resume};
-use crate::shard::restrict_consensus;
-use crate::stage::{Role, Stage};
+use crate::geometry::{self, Vggt};
+use crate::guidance::Guidance;
+use crate::predictor::{images_fingerprint, Loaded, Model};
+use geoid_method::config::RunConfig;
+use geoid_method::consensus;
+use geoid_method::evaluation::{self, RunSettings};
+use geoid_method::inputs::check_output;
+use geoid_method::lock::lock_output;
+use geoid_method::outcome::RunOutcome;
+use geoid_method::pass::{Pass, ViewMaps};
+use geoid_method::progress::Progress;
+use geoid_method::resume::{not_done, Resume};
+use geoid_method::shard::restrict_consensus;
+use geoid_method::stage::{Role, Stage};
 
-impl From<PredictOutput> for ViewMaps {
-    fn from(p: PredictOutput) -> Self {
-        ViewMaps {
-            predictions: p.predictions,
-            extra: p.extra,
-        }
+/// A pass's maps as the library writes them.
+fn view_maps(p: PredictOutput) -> ViewMaps {
+    ViewMaps {
+        predictions: p.predictions,
+        extra: p.extra,
     }
 }
 
@@ -98,7 +98,7 @@ pub fn run(cfg: &RunConfig, progress: &mut dyn Progress) -> Result<RunOutcome> {
 
     // The model is loaded once, and only when a pass has to run.
     let mut loaded: Option<Loaded> = None;
-    let mut ensure_loaded = |loaded: &mut Option<Loaded>| -> Result<()> {
+    let ensure_loaded = |loaded: &mut Option<Loaded>| -> Result<()> {
         if loaded.is_none() {
             *loaded = Some(m.load(&cfg.images)?);
         }
@@ -127,7 +127,7 @@ pub fn run(cfg: &RunConfig, progress: &mut dyn Progress) -> Result<RunOutcome> {
             progress.step(&format!("unguided pass ({name})"))
         })?;
         progress.finish();
-        Ok(p.into())
+        Ok(view_maps(p))
     })?;
 
     let mut consensus_key = String::new();
@@ -183,7 +183,7 @@ pub fn run(cfg: &RunConfig, progress: &mut dyn Progress) -> Result<RunOutcome> {
                     progress.step(&format!("guided pass ({})", v.name))
                 })?;
             progress.finish();
-            Ok(p.into())
+            Ok(view_maps(p))
         })?;
         outcome.shard = outcome.shard.or(shard);
     }

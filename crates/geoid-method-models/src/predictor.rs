@@ -14,16 +14,21 @@ use geoid_models::pipelines::rgbx::Aov;
 use geoid_models::predict::{list_images, InputImage, NoiseSource};
 use geoid_models::predictor::{model_root, Predictor, PredictorKind, PredictorOptions};
 
-use crate::config::{ModelName, ModelSettings};
+use geoid_method::config::{ModelName, ModelSettings};
 
 /// The largest processing resolution accepted: 8 x the paper's 512. The first attention
 /// layer's scores grow with the fourth power of the side (at 4096, a 512 x 512 latent, 262 k
 /// tokens attend to each other), so beyond this no machine holds a pass.
 const MAX_RESOLUTION: i64 = 4096;
 
-impl ModelName {
+/// The library's predictor of a name.
+pub trait Kind {
     /// The library's predictor.
-    pub fn kind(self) -> PredictorKind {
+    fn kind(self) -> PredictorKind;
+}
+
+impl Kind for ModelName {
+    fn kind(self) -> PredictorKind {
         match self {
             ModelName::MarigoldIidAppearance => PredictorKind::Marigold,
             ModelName::Rgbx => PredictorKind::RgbX,
@@ -48,14 +53,43 @@ pub struct Loaded {
     pub device: String,
 }
 
-impl ModelSettings {
+/// A run's predictor settings, resolved, checked and loaded.
+pub trait Model {
     /// The predictor asked for.
-    pub fn kind(&self) -> PredictorKind {
+    fn kind(&self) -> PredictorKind;
+    /// The weights asked for, the model's Hub id, or `embedded`.
+    fn weights(&self) -> &str;
+    /// The model folder: the weights asked for (a folder or a Hub id), else the model's Hub
+    /// id, else the embedded model unpacked.
+    fn root(&self) -> Result<PathBuf>;
+    /// The steps and resolution of the paper's runs of this predictor, unless overridden.
+    fn paper_steps_and_resolution(&self) -> (usize, i64);
+    /// The run options; `paper` takes the paper's steps and resolution as defaults (guide and
+    /// run) instead of the model's own, and then needs a modality the consensus has.
+    fn options(&self, paper: bool, ensemble: usize, batch_size: usize) -> Result<PredictorOptions>;
+    /// Checks the device options, lists the images and loads the model (callers check
+    /// [`ModelSettings::options`] first, so a mistyped option fails before the slow load).
+    fn load(&self, images: &Path) -> Result<Loaded>;
+    /// The PNG depth asked for.
+    fn png(&self) -> Result<Option<PngBits>>;
+    /// The fingerprint of the model and its settings: what a view's maps are made from beside
+    /// its photo.
+    fn fingerprint(
+        &self,
+        steps: usize,
+        resolution: i64,
+        opts: &PredictorOptions,
+    ) -> Result<Fingerprint>;
+}
+
+impl Model for ModelSettings {
+    /// The predictor asked for.
+    fn kind(&self) -> PredictorKind {
         self.model.kind()
     }
 
     /// The weights asked for, the model's Hub id, or `embedded`.
-    pub fn weights(&self) -> &str {
+    fn weights(&self) -> &str {
         self.weights
             .as_deref()
             .unwrap_or(self.kind().hub_id().unwrap_or("embedded"))
@@ -63,14 +97,14 @@ impl ModelSettings {
 
     /// The model folder: the weights asked for (a folder or a Hub id), else the model's Hub
     /// id, else the embedded model unpacked.
-    pub fn root(&self) -> Result<PathBuf> {
+    fn root(&self) -> Result<PathBuf> {
         let kind = self.kind();
         model_root(kind, self.weights.as_deref(), self.variant.as_deref())
             .with_context(|| format!("finding the {} weights", kind.name()))
     }
 
     /// The steps and resolution of the paper's runs of this predictor, unless overridden.
-    pub fn paper_steps_and_resolution(&self) -> (usize, i64) {
+    fn paper_steps_and_resolution(&self) -> (usize, i64) {
         (
             self.steps.unwrap_or(self.kind().paper_steps()),
             self.resolution.unwrap_or(self.kind().paper_resolution()),
@@ -79,12 +113,7 @@ impl ModelSettings {
 
     /// The run options; `paper` takes the paper's steps and resolution as defaults (guide and
     /// run) instead of the model's own, and then needs a modality the consensus has.
-    pub fn options(
-        &self,
-        paper: bool,
-        ensemble: usize,
-        batch_size: usize,
-    ) -> Result<PredictorOptions> {
+    fn options(&self, paper: bool, ensemble: usize, batch_size: usize) -> Result<PredictorOptions> {
         let kind = self.kind();
         let aovs = match (&self.modalities, kind) {
             (None, _) => Vec::new(),
@@ -123,7 +152,7 @@ impl ModelSettings {
 
     /// Checks the device options, lists the images and loads the model (callers check
     /// [`ModelSettings::options`] first, so a mistyped option fails before the slow load).
-    pub fn load(&self, images: &Path) -> Result<Loaded> {
+    fn load(&self, images: &Path) -> Result<Loaded> {
         let device = parse_device(&self.device)?;
         let precision = Precision::parse(&self.precision)?;
         check_precision(device, precision)?;
@@ -150,7 +179,7 @@ impl ModelSettings {
     }
 
     /// The PNG depth asked for.
-    pub fn png(&self) -> Result<Option<PngBits>> {
+    fn png(&self) -> Result<Option<PngBits>> {
         Ok(match self.png_bits {
             0 => None,
             8 => Some(PngBits::Eight),
@@ -161,7 +190,7 @@ impl ModelSettings {
 
     /// The fingerprint of the model and its settings: what a view's maps are made from beside
     /// its photo.
-    pub fn fingerprint(
+    fn fingerprint(
         &self,
         steps: usize,
         resolution: i64,
