@@ -127,6 +127,26 @@ impl PredictorKind {
     }
 }
 
+/// Written by name, as on the command line, so run configurations read like its flags.
+impl serde::Serialize for PredictorKind {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for PredictorKind {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        PredictorKind::from_name(&name).ok_or_else(|| {
+            let known: Vec<&str> = PredictorKind::ALL.iter().map(|k| k.name()).collect();
+            serde::de::Error::custom(format!(
+                "unknown predictor '{name}'; geoid knows {}",
+                known.join(", ")
+            ))
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,5 +167,20 @@ mod tests {
         assert_eq!(paper(PredictorKind::Marigold), (10, 50.0, 512));
         assert_eq!(paper(PredictorKind::RgbX), (50, 10.0, 512));
         assert_eq!(PredictorKind::Pixel.hub_id(), None);
+    }
+
+    #[test]
+    fn configurations_name_the_predictor_as_the_command_line_does() {
+        let text = serde_json::to_string(&PredictorKind::RgbX).unwrap();
+        assert_eq!(text, "\"rgbx\"");
+        let back: PredictorKind = serde_json::from_str("\"marigold\"").unwrap();
+        assert_eq!(back, PredictorKind::Marigold);
+        let err = serde_json::from_str::<PredictorKind>("\"sd\"").unwrap_err();
+        assert!(
+            err.to_string().contains(
+                "unknown predictor 'sd'; geoid knows marigold-iid-appearance, rgbx, pixel"
+            ),
+            "{err}"
+        );
     }
 }

@@ -8,8 +8,8 @@ use anyhow::{bail, Context, Result};
 use serde::Deserialize;
 
 use super::bench_consistency;
-use crate::inputs::read_json;
 use crate::plot::{Figure, Panel, Series, XAxis};
+use geoid_method::inputs::read_json;
 
 /// Options of `geoid plot`.
 #[derive(clap::Args)]

@@ -8,8 +8,8 @@ use anyhow::{Context, Result};
 use geoid_models::training::{self, dataset, TrainConfig};
 
 use geoid_cli::commands::plot::loss_plots;
-use geoid_cli::inputs::{check_output, read_json, write_json};
 use geoid_cli::progress::bar;
+use geoid_method::inputs::{check_output, read_json, write_json};
 
 /// Options of `geoid train`.
 #[derive(clap::Args)]
