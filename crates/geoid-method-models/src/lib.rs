@@ -7,6 +7,7 @@
 //! libtorch into the engine-free `geoid` binary too (which uses `geoid-method` for its inputs
 //! and merges), and `geoid` must start without it.
 
+pub mod bench;
 pub mod geometry;
 pub mod guidance;
 pub mod predictor;

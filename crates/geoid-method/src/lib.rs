@@ -7,6 +7,7 @@
 //! The stages that run a model (VGGT, the passes) and the whole run are in
 //! `geoid-method-models`, over this crate; this one builds with nothing but Rust.
 
+pub mod bench;
 pub mod config;
 pub mod consensus;
 pub mod evaluation;

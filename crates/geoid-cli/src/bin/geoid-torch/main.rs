@@ -10,7 +10,6 @@ mod geometry;
 mod guide;
 mod predict;
 mod run;
-mod scene_model;
 mod train;
 
 use std::process::ExitCode;
@@ -164,7 +163,7 @@ fn main() -> ExitCode {
         Command::Train(a) => train::run(a),
         Command::Bench(Bench::Core(CoreBench::Consensus(a))) => bench::consensus(a),
         Command::Bench(Bench::Core(CoreBench::Consistency(a))) => {
-            bench_consistency::run(*a, Some(scene_model::load))
+            bench_consistency::run(*a, Some(geoid_method_models::bench::load))
         }
         Command::Bench(Bench::Diffusion(a)) => bench_models::run(a),
         Command::Bench(Bench::Guidance(a)) => bench_models::guidance(a),

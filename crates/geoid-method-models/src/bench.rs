@@ -1,26 +1,26 @@
-//! The predictor of `geoid bench consistency --model`: the engine-free benchmark scores what
-//! this runs.
+//! The predictor of `geoid bench consistency --model` ([`geoid_method::bench`] scores what
+//! this runs): geoid's predictors behind the benchmark's [`SceneModel`].
 
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use geoid_cli::commands::bench_consistency::{ConsistencyBench, SceneModel};
-use geoid_cli::commands::options::Model;
-use geoid_cli::progress::bar;
 use geoid_core::consensus::Consensus;
 use geoid_core::predictions::Predictions;
 use geoid_core::scene::Scene;
-use geoid_method::config::GuideSettings;
-use geoid_method_models::guidance::Guidance as _;
+use geoid_method::bench::{ModelBench, SceneModel};
+use geoid_method::progress::Progress;
+
+use crate::guidance::Guidance as _;
 use geoid_models::device::{parse_device, Precision};
 use geoid_models::guidance::GuidanceConfig;
 use geoid_models::predict::{list_images, InputImage, NoiseSource};
 use geoid_models::predictor::{Checkpoint, Predictor, PredictorOptions};
 use serde::Serialize;
 
-/// The benchmark's [`geoid_cli::commands::bench_consistency::LoadModel`]: `model` for the scene's photos.
-pub fn load(a: &ConsistencyBench, model: Model, scene: &Scene) -> Result<Box<dyn SceneModel>> {
-    Ok(Box::new(Runner::load(a, model, scene)?))
+/// The benchmark's [`geoid_method::bench::LoadModel`]: the predictor of `m` for the scene's
+/// photos.
+pub fn load(m: &ModelBench, scene: &Scene) -> Result<Box<dyn SceneModel>> {
+    Ok(Box::new(Runner::load(m, scene)?))
 }
 
 /// The settings of a predictor run by the benchmark.
@@ -54,8 +54,8 @@ struct Runner {
 
 impl Runner {
     /// Loads `model` with the benchmark's settings and finds the scene's photos.
-    fn load(a: &ConsistencyBench, model: Model, scene: &Scene) -> Result<Self> {
-        let kind = model.kind();
+    fn load(a: &ModelBench, scene: &Scene) -> Result<Self> {
+        let kind = a.kind;
         let device = parse_device(&a.device)?;
         let root = kind.model_root(a.weights.as_deref(), None)?;
         let predictor = Predictor::load(kind, &root, device, Precision::F32, None)?;
@@ -87,7 +87,7 @@ impl Runner {
                 .unwrap_or_else(|| kind.hub_id().unwrap_or("embedded").to_string()),
             images,
             opts,
-            guidance: GuideSettings::from(&a.guide).config(kind, steps)?,
+            guidance: a.guide.config(kind, steps)?,
             noise_seed: a.noise_seed,
             seconds_guided: 0.0,
             guided_views: 0,
@@ -100,13 +100,15 @@ impl SceneModel for Runner {
         self.model.kind().name().to_string()
     }
 
-    fn predict(&mut self, scene: &Scene) -> Result<Predictions> {
+    fn predict(&mut self, scene: &Scene, progress: &mut dyn Progress) -> Result<Predictions> {
         let mut noise = NoiseSource::Seeded(self.noise_seed);
-        let pb = bar(self.images.len() as u64, "unguided pass");
+        progress.start("unguided pass", Some(self.images.len()));
         let out = self
             .model
-            .predict(&self.images, &self.opts, &mut noise, |_| pb.inc(1))?;
-        pb.finish_and_clear();
+            .predict(&self.images, &self.opts, &mut noise, |name| {
+                progress.step(name)
+            })?;
+        progress.finish();
         Ok(out.predictions.matched_to(&scene.views, &scene.dir)?)
     }
 
