@@ -17,6 +17,7 @@ use crate::report::{self, Passes, TableRow};
 use crate::resume::Resume;
 
 /// The settings a summary reports, as the run used them (defaults resolved).
+#[derive(Clone, Debug, Serialize)]
 pub struct RunSettings {
     /// The views, by name.
     pub views: Vec<String>,
@@ -51,29 +52,12 @@ pub struct ModalityRow {
     pub change_percent: f64,
 }
 
-/// OUT/summary.json.
+/// OUT/summary.json: the settings first, then what the run found.
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
-    /// The views, by name.
-    pub views: Vec<String>,
-    /// The predictor's name.
-    pub model: String,
-    /// Its weights.
-    pub weights: String,
-    /// DDIM steps.
-    pub steps: usize,
-    /// Longer side of the processing grid.
-    pub processing_resolution: i64,
-    /// The guidance's latent update.
-    pub optimizer: String,
-    /// Its learning rate.
-    pub lr: f64,
-    /// Share of the steps left unguided.
-    pub guide_from: f64,
-    /// Whether the gradient goes through the UNet.
-    pub grad_through_unet: bool,
-    /// Seed of the initial noise.
-    pub seed: u64,
+    /// The settings the run used.
+    #[serde(flatten)]
+    pub settings: RunSettings,
     /// Voxels of the consensus.
     pub voxels: usize,
     /// Of which held out.
@@ -125,18 +109,8 @@ pub fn run(
             })
         })
         .collect();
-    let s = settings;
     let summary = Summary {
-        views: s.views,
-        model: s.model,
-        weights: s.weights,
-        steps: s.steps,
-        processing_resolution: s.processing_resolution,
-        optimizer: s.optimizer,
-        lr: s.lr,
-        guide_from: s.guide_from,
-        grad_through_unet: s.grad_through_unet,
-        seed: s.seed,
+        settings,
         voxels: c.len(),
         heldout_voxels: c.heldout.iter().filter(|&&h| h).count(),
         voxels_scored: after.voxels_scored,
@@ -169,7 +143,8 @@ pub fn run(
 }
 
 /// The settings line of the report.
-fn report_settings(s: &Summary) -> String {
+fn report_settings(summary: &Summary) -> String {
+    let s = &summary.settings;
     format!(
         "{} views, {} steps at {} px, {} lr {}, guidance from {} of the steps, {} voxels ({} held out, {} scored)",
         s.views.len(),
@@ -178,8 +153,8 @@ fn report_settings(s: &Summary) -> String {
         s.optimizer,
         s.lr,
         s.guide_from,
-        s.voxels,
-        s.heldout_voxels,
-        s.voxels_scored
+        summary.voxels,
+        summary.heldout_voxels,
+        summary.voxels_scored
     )
 }
