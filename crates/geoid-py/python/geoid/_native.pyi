@@ -16,6 +16,7 @@ __all__ = [
     "Predictions",
     "Consensus",
     "run_consensus",
+    "run_consensus_stage",
     "run_evaluate",
     "default_config_json",
     "cli",
