@@ -14,6 +14,6 @@ if [ -z "$browser" ]; then
 fi
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
-GEOID_REPORT_OUT="$out" env -u LIBTORCH_USE_PYTORCH cargo test -q -p geoid-cli \
-  --no-default-features --lib report::tests::truth_rows_error_maps_and_escaped_names
+GEOID_REPORT_OUT="$out" env -u LIBTORCH_USE_PYTORCH cargo test -q -p geoid-method \
+  --lib report::tests::truth_rows_error_maps_and_escaped_names
 python3 scripts/exports/check_report.py "$out" "$browser"
