@@ -645,15 +645,18 @@ mod tests {
         p
     }
 
+    /// Why a file of `header` and `n` zero bytes does not open ("" when it opens).
+    fn open_error(dir: &Path, header: &str, n: usize) -> String {
+        SafetensorsFile::open(&raw(dir, header, &vec![0u8; n]))
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+    }
+
     #[test]
     fn overlapping_or_holed_data_is_refused() {
         let dir = tempfile::tempdir().unwrap();
-        let err = |h: &str, n: usize| {
-            SafetensorsFile::open(&raw(dir.path(), h, &vec![0u8; n]))
-                .err()
-                .map(|e| e.to_string())
-                .unwrap_or_default()
-        };
+        let err = |h: &str, n: usize| open_error(dir.path(), h, n);
         let two = |a: [u64; 2], b: [u64; 2]| {
             format!(
                 r#"{{"a": {{"dtype": "F32", "shape": [2], "data_offsets": [{}, {}]}}, "b": {{"dtype": "F32", "shape": [2], "data_offsets": [{}, {}]}}}}"#,
@@ -682,12 +685,7 @@ mod tests {
     #[test]
     fn refused_headers_name_the_tensor() {
         let dir = tempfile::tempdir().unwrap();
-        let err = |h: &str, n: usize| {
-            SafetensorsFile::open(&raw(dir.path(), h, &vec![0u8; n]))
-                .err()
-                .map(|e| e.to_string())
-                .unwrap_or_default()
-        };
+        let err = |h: &str, n: usize| open_error(dir.path(), h, n);
         let e = err(
             r#"{"a": {"dtype": "F8_E4M3", "shape": [2], "data_offsets": [0, 2]}}"#,
             2,
