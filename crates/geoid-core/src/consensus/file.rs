@@ -4,6 +4,7 @@
 //! held-out voxels without the geometry file - while the file stays linear in the number of views
 //! (storing every visible voxel-view pair would grow with views squared).
 
+use std::io::Write;
 use std::path::Path;
 
 use crate::camera::Camera;
@@ -160,7 +161,10 @@ fn integer_pixels(pixel: &[[f32; 2]]) -> Option<Vec<u16>> {
 /// Writes the JSON summary next to a consensus file (same path, `.json`), atomically.
 pub fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
     let text = serde_json::to_string_pretty(summary).expect("summary serialises");
-    crate::io::atomic::write_bytes_atomic(&summary_path(path), text.as_bytes())
+    // As durable as the consensus file it describes, and made again with it.
+    crate::io::atomic::write_atomic_with(&summary_path(path), Durability::Renamed, |w| {
+        w.write_all(text.as_bytes())
+    })
 }
 
 /// Where the JSON summary of a consensus file goes: the same path with `.json`.

@@ -15,7 +15,7 @@ use crate::io::views::{parse_views, views_json, VIEWS_KEY};
 /// Reads a geometry file.
 pub fn read(path: &Path) -> Result<Geometry> {
     let mut f = SafetensorsFile::open(path)?;
-    let (shape, world_points) = f.read_f32("world_points")?;
+    let (shape, world_points) = f.read_floats("world_points")?;
     if shape.len() != 4 || shape[3] != 3 {
         return Err(Error::format(
             path,
@@ -24,14 +24,14 @@ pub fn read(path: &Path) -> Result<Geometry> {
     }
     let (s, h, w) = (shape[0], shape[1], shape[2]);
     let grid = [Some(s), Some(h), Some(w)];
-    let (_, world_points_conf) = f.read_f32_shaped("world_points_conf", &grid)?;
+    let (_, world_points_conf) = f.read_floats_shaped("world_points_conf", &grid)?;
     let depth = if f.info("depth").is_some_and(|i| i.shape.len() == 4) {
-        f.read_f32_shaped("depth", &[Some(s), Some(h), Some(w), Some(1)])?
+        f.read_floats_shaped("depth", &[Some(s), Some(h), Some(w), Some(1)])?
             .1
     } else {
-        f.read_f32_shaped("depth", &grid)?.1
+        f.read_floats_shaped("depth", &grid)?.1
     };
-    let (_, depth_conf) = f.read_f32_shaped("depth_conf", &grid)?;
+    let (_, depth_conf) = f.read_floats_shaped("depth_conf", &grid)?;
     let (_, extrinsic) = f.read_f32_shaped("extrinsic", &[Some(s), Some(3), Some(4)])?;
     let (_, intrinsic) = f.read_f32_shaped("intrinsic", &[Some(s), Some(3), Some(3)])?;
     let cameras = (0..s)
@@ -47,10 +47,10 @@ pub fn read(path: &Path) -> Result<Geometry> {
         views: parsed.views,
         width: w,
         height: h,
-        world_points: world_points.into(),
-        world_points_conf: world_points_conf.into(),
-        depth: depth.into(),
-        depth_conf: depth_conf.into(),
+        world_points,
+        world_points_conf,
+        depth,
+        depth_conf,
         cameras,
     };
     g.validate()

@@ -17,12 +17,14 @@ pub enum Durability {
     /// what is expensive to make again: geometry from a model, predictions, guided results.
     #[default]
     Synced,
-    /// The rename without the flush. After a power loss or kernel crash the file may be
-    /// missing, empty or short (never a mix of old and new: ext4 flushes a file renamed over
-    /// another before the rename commits); the safetensors reader checks every tensor against
-    /// the file's length, so a short file is refused, not misread. For outputs that are cheap to
-    /// make again from inputs that stay on disk: the consensus file, where the flush of its
-    /// 150 MB at 16 views cost about a third of the write.
+    /// The rename without the flush, and the old file removed just before it rather than
+    /// renamed over: ext4 (`auto_da_alloc`) starts writing a file out when it is renamed over
+    /// another, which cost 0.07-0.15 s for the 147 MB consensus file at 16 views, a tenth of the
+    /// whole command. A writer killed between the two steps leaves no file (never a half one),
+    /// and after a power loss or kernel crash the file may be missing, empty or short, never a
+    /// mix of old and new; the safetensors reader checks every tensor against the file's length,
+    /// so a short file is refused, not misread. For outputs that are cheap to make again from
+    /// inputs that stay on disk: the consensus file and its summary.
     Renamed,
 }
 
@@ -71,6 +73,11 @@ where
         Ok(())
     })();
     result.map_err(|e| Error::io(path, e))?;
+    if durability == Durability::Renamed {
+        // Whatever stops the removal (a folder of that name, permissions) stops the rename
+        // too, which reports it.
+        let _ = fs::remove_file(path);
+    }
     tmp.persist(path)
         .map(drop)
         .map_err(|e| Error::io(path, e.error))
@@ -173,15 +180,34 @@ mod tests {
 
     #[test]
     fn failed_write_leaves_nothing_and_keeps_old_content() {
+        for durability in [Durability::Synced, Durability::Renamed] {
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("a.txt");
+            write_bytes_atomic(&p, b"old").unwrap();
+            let err = write_atomic_with(&p, durability, |w| {
+                w.write_all(b"new")?;
+                Err(std::io::Error::other("interrupted"))
+            });
+            assert!(err.is_err());
+            assert_eq!(fs::read(&p).unwrap(), b"old", "{durability:?}");
+            assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+            write_atomic_with(&p, durability, |w| w.write_all(b"newer")).unwrap();
+            assert_eq!(fs::read(&p).unwrap(), b"newer", "{durability:?}");
+            assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+        }
+    }
+
+    /// The removal before a `Renamed` rename must not turn a bad destination into a silent
+    /// success: a folder in the way is still reported, and left as it was.
+    #[test]
+    fn renamed_write_onto_a_folder_fails_and_keeps_it() {
         let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("a.txt");
-        write_bytes_atomic(&p, b"old").unwrap();
-        let err = write_atomic(&p, |w| {
-            w.write_all(b"new")?;
-            Err(std::io::Error::other("interrupted"))
-        });
-        assert!(err.is_err());
-        assert_eq!(fs::read(&p).unwrap(), b"old");
+        let p = dir.path().join("taken");
+        fs::create_dir(&p).unwrap();
+        fs::write(p.join("inside"), b"x").unwrap();
+        let e = write_atomic_with(&p, Durability::Renamed, |w| w.write_all(b"new")).unwrap_err();
+        assert!(e.to_string().contains("taken"), "{e}");
+        assert_eq!(fs::read(p.join("inside")).unwrap(), b"x");
         assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 

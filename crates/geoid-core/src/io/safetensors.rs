@@ -3,19 +3,24 @@
 //! The format is an 8-byte little-endian header length, a JSON header (`name -> {dtype, shape,
 //! data_offsets}` plus `__metadata__` of strings) and the raw little-endian data. The reader maps
 //! the file and lets the `safetensors` crate parse and validate the header; each tensor is then
-//! copied out of the map on its own, so peak memory is the size of the tensors a command needs
-//! rather than twice the file, which matters at 128 views (a 600 MB geometry file).
+//! either lent straight from the map ([`SafetensorsFile::read_floats`]: f32 data at an aligned
+//! offset, which is what this module's writer and the reference one lay out) or copied out of
+//! it on its own, so peak memory is the size of the tensors a command needs rather than twice
+//! the file, which matters at 128 views (a 600 MB geometry file), and a read of a geometry or
+//! predictions file costs page mappings instead of a copy of every byte.
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use memmap2::Mmap;
 use safetensors::tensor::TensorInfo as HeaderEntry;
 use safetensors::SafeTensors;
 use serde_json::{Map as JsonMap, Value};
 
+use crate::buffer::{Floats, Lender};
 use crate::error::{Error, Result};
 use crate::io::atomic::{write_atomic_with, Durability};
 
@@ -40,7 +45,7 @@ pub struct TensorInfo {
 /// (SIGBUS) instead of failing with an error, which is the price of not copying it.
 pub struct SafetensorsFile {
     path: PathBuf,
-    map: Mmap,
+    map: Arc<Mmap>,
     data_start: usize,
     tensors: BTreeMap<String, TensorInfo>,
     metadata: BTreeMap<String, String>,
@@ -194,7 +199,7 @@ impl SafetensorsFile {
             .collect();
         Ok(SafetensorsFile {
             path: path.to_path_buf(),
-            map,
+            map: Arc::new(map),
             data_start,
             tensors,
             metadata,
@@ -243,20 +248,41 @@ impl SafetensorsFile {
         ))
     }
 
-    /// A float tensor split along its first dimension, each slice copied straight into its
-    /// own buffer (no second copy of the whole tensor), with the shape.
-    pub fn read_f32_split(&mut self, name: &str) -> Result<(Vec<usize>, Vec<Vec<f32>>)> {
+    /// A float tensor as [`Floats`], with its shape: lent from the map without a copy when it
+    /// is f32 at a 4-aligned offset on a little-endian machine (the values stay mapped for as
+    /// long as any part of them is held), else converted into a buffer of its own.
+    pub fn read_floats(&mut self, name: &str) -> Result<(Vec<usize>, Floats)> {
         let (info, bytes) = self.raw(name)?;
-        let first = info.shape.first().copied().unwrap_or(0);
-        if first == 0 {
-            return Ok((info.shape.clone(), Vec::new()));
+        let shape = info.shape.clone();
+        let aligned = bytes.as_ptr().align_offset(std::mem::align_of::<f32>()) == 0;
+        if info.dtype == "F32" && aligned && cfg!(target_endian = "little") {
+            let start = self.data_start + info.begin;
+            let lent = Mapped {
+                map: self.map.clone(),
+                start,
+                len: bytes.len() / 4,
+            };
+            return Ok((shape, Floats::lent(Arc::new(lent))));
         }
-        let per = bytes.len() / first;
-        let parts = bytes
-            .chunks_exact(per.max(1))
-            .map(|c| self.convert_f32(name, &info.dtype, c))
-            .collect::<Result<_>>()?;
-        Ok((info.shape.clone(), parts))
+        let data = self.convert_f32(name, &info.dtype, bytes)?;
+        Ok((shape, data.into()))
+    }
+
+    /// A float tensor split along its first dimension (lent or converted as
+    /// [`read_floats`](Self::read_floats) does; parts of one lent tensor share its map), with
+    /// the shape.
+    pub fn read_f32_split(&mut self, name: &str) -> Result<(Vec<usize>, Vec<Floats>)> {
+        let (shape, all) = self.read_floats(name)?;
+        let first = shape.first().copied().unwrap_or(0);
+        if first == 0 {
+            return Ok((shape, Vec::new()));
+        }
+        let per = all.len() / first;
+        let all = all.into_shared();
+        let parts = (0..first)
+            .map(|i| all.part(i * per..(i + 1) * per))
+            .collect();
+        Ok((shape, parts))
     }
 
     fn convert_f32(&self, name: &str, dtype: &str, buf: &[u8]) -> Result<Vec<f32>> {
@@ -320,6 +346,17 @@ impl SafetensorsFile {
         Ok((info.shape.clone(), data))
     }
 
+    /// [`read_floats`](Self::read_floats) of a tensor whose shape must equal `expected`.
+    pub fn read_floats_shaped(
+        &mut self,
+        name: &str,
+        expected: &[Option<usize>],
+    ) -> Result<(Vec<usize>, Floats)> {
+        let (shape, data) = self.read_floats(name)?;
+        check_shape(&self.path, name, &shape, expected)?;
+        Ok((shape, data))
+    }
+
     /// A float tensor whose shape must equal `expected` (`None` = any size in that place).
     pub fn read_f32_shaped(
         &mut self,
@@ -339,6 +376,24 @@ fn fix_endianness(data: &mut [f32]) {
         for v in data.iter_mut() {
             *v = f32::from_bits(v.to_bits().swap_bytes());
         }
+    }
+}
+
+/// f32 values inside a file's map, lent to [`Floats`].
+struct Mapped {
+    map: Arc<Mmap>,
+    /// Byte offset of the first value: 4-aligned within the (page-aligned) map.
+    start: usize,
+    /// Values.
+    len: usize,
+}
+
+// SAFETY: the map is never written through and lives as long as this (it is held here), so the
+// slice is the same on every call; that nothing else writes the file while it is mapped is the
+// reader's standing condition on every input (see `SafetensorsFile`).
+unsafe impl Lender for Mapped {
+    fn values(&self) -> &[f32] {
+        bytemuck::cast_slice(&self.map[self.start..self.start + 4 * self.len])
     }
 }
 
@@ -730,7 +785,40 @@ mod tests {
         let mut f = SafetensorsFile::open(&p).unwrap();
         let (shape, parts) = f.read_f32_split("b").unwrap();
         assert_eq!(shape, vec![3, 2]);
-        assert_eq!(parts, vec![vec![0.5, 1.5], vec![2.5, 3.5], vec![4.5, 5.5]]);
+        let parts: Vec<&[f32]> = parts.iter().map(|p| &p[..]).collect();
+        assert_eq!(parts, [[0.5, 1.5], [2.5, 3.5], [4.5, 5.5]]);
         assert_eq!(f.read_f32("b").unwrap().1, a);
+        assert!(
+            !f.read_floats("b").unwrap().1.is_lent(),
+            "offset 1 is copied"
+        );
+    }
+
+    /// An aligned f32 tensor is lent from the map (no copy), and its values outlive the file
+    /// handle; other dtypes are converted into buffers of their own.
+    #[test]
+    fn aligned_f32_tensors_are_lent_from_the_map() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("l.safetensors");
+        let a: Vec<f32> = (0..6).map(|i| i as f32 - 2.25).collect();
+        let mut w = SafetensorsWriter::new();
+        w.add("a", &[3, 2], TensorData::F32(&a));
+        w.add("b", &[2], TensorData::I32(&[4, 5]));
+        w.write(&p).unwrap();
+        let mut f = SafetensorsFile::open(&p).unwrap();
+        let (shape, whole) = f.read_floats("a").unwrap();
+        let (_, parts) = f.read_f32_split("a").unwrap();
+        drop(f);
+        assert_eq!(shape, vec![3, 2]);
+        assert!(whole.is_lent());
+        assert_eq!(&whole[..], &a[..]);
+        assert!(parts.iter().all(|p| p.is_lent()));
+        assert_eq!(&parts[2][..], &[1.75, 2.75]);
+        let mut f = SafetensorsFile::open(&p).unwrap();
+        let e = f.read_floats("b").unwrap_err().to_string();
+        assert!(
+            e.contains("tensor `b` is I32, expected a float type"),
+            "{e}"
+        );
     }
 }

@@ -49,7 +49,7 @@ pub fn read(path: &Path) -> Result<Predictions> {
                     width: d.2,
                     height: d.1,
                     channels: c,
-                    data: data.into(),
+                    data,
                 })
                 .collect(),
         );
