@@ -7,6 +7,8 @@
 use std::io::Write;
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use crate::camera::Camera;
 use crate::consensus::visibility::VisibilityMaps;
 use crate::consensus::{
@@ -39,7 +41,6 @@ fn to_i32(v: &[u32]) -> Vec<i32> {
 pub fn write(path: &Path, c: &Consensus) -> Result<()> {
     let n = c.len();
     let s = c.views.len();
-    let index: Vec<i32> = c.voxel_index.iter().flatten().copied().collect();
     let centre: Vec<f32> = (0..n).flat_map(|v| c.centre(v).map(|x| x as f32)).collect();
     let n_views = to_i32(&c.n_views);
     let n_points = to_i32(&c.n_points);
@@ -81,12 +82,21 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
     let pixels_u16: Vec<Option<Vec<Vec<u16>>>> = c
         .targets
         .iter()
-        .map(|t| t.views.iter().map(|l| integer_pixels(&l.pixel)).collect())
+        .map(|t| {
+            t.views
+                .par_iter()
+                .map(|l| integer_pixels(&l.pixel))
+                .collect()
+        })
         .collect();
 
     let mut out = SafetensorsWriter::new();
     out.durability(Durability::Renamed);
-    out.add("voxel_index", &[n, 3], TensorData::I32(&index));
+    out.add(
+        "voxel_index",
+        &[n, 3],
+        TensorData::I32(c.voxel_index.as_flattened()),
+    );
     out.add("voxel_center", &[n, 3], TensorData::F32(&centre));
     out.add("voxel_views", &[n], TensorData::I32(&n_views));
     out.add("voxel_points", &[n], TensorData::I32(&n_points));
@@ -151,11 +161,13 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
 /// The pixels as u16 pairs when every one is an integer in u16 range (exactly representable,
 /// so reading them back as f32 gives the same numbers), else `None`.
 fn integer_pixels(pixel: &[[f32; 2]]) -> Option<Vec<u16>> {
-    pixel
-        .iter()
-        .flatten()
-        .map(|&x| (x.fract() == 0.0 && (0.0..=u16::MAX as f32).contains(&x)).then_some(x as u16))
-        .collect()
+    let xs = pixel.as_flattened();
+    // One branch-free test over all, then the conversion: at 5 M targets a per-value early
+    // exit cost more than the rare file that needs f32 pixels saves.
+    let integer = xs.iter().fold(true, |ok, &x| {
+        ok & (x.fract() == 0.0) & (0.0..=u16::MAX as f32).contains(&x)
+    });
+    integer.then(|| xs.iter().map(|&x| x as u16).collect())
 }
 
 /// Writes the JSON summary next to a consensus file (same path, `.json`), atomically.

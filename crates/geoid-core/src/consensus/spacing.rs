@@ -21,19 +21,37 @@ use crate::stats::median;
 const KEY_BITS: u32 = 21;
 const KEY_MAX: i64 = (1 << KEY_BITS) - 1;
 
-/// A uniform grid over a point cloud: point indices sorted by cell.
+/// A uniform grid over a point cloud, its points copied out in cell order.
+///
+/// A query reads the cells of a few rings around its own: where each cell was a probe into a
+/// hash table and each point a read at its original place, both cache misses, the cells are
+/// now grouped into bricks of 4 x 4 x 4 (one probe finds a brick's occupied cells as a bit mask,
+/// and the 27 cells of the first ring lie in three or four bricks on average), and each cell's
+/// points are consecutive in memory. At 16 views this stage took 0.18-0.25 s, two thirds of it
+/// in those two reads.
 struct CellGrid<'a> {
     points: &'a [[f32; 3]],
     origin: [f64; 3],
     cell: f64,
     dims: [i64; 3],
-    table: CellTable,
-    order: Vec<u32>,
+    /// Bricks per axis.
+    bricks: [i64; 3],
+    table: BrickTable,
+    /// Start of each occupied cell's points in `sorted` (cells in key order), and the end.
+    starts: Vec<u32>,
+    /// The points in cell order, and the index of each in `points`.
+    sorted: Vec<[f32; 3]>,
+    ids: Vec<u32>,
 }
+
+/// Cells per brick along each axis (4) as a shift.
+const BRICK_SHIFT: i64 = 2;
+/// Cells per brick: one bit each in a u64 mask.
+const BRICK_CELLS: u32 = 64;
 
 impl<'a> CellGrid<'a> {
     fn new(points: &'a [[f32; 3]], lo: [f64; 3], hi: [f64; 3], cell: f64) -> Self {
-        let dims = std::array::from_fn(|k| {
+        let dims: [i64; 3] = std::array::from_fn(|k| {
             (((hi[k] - lo[k]) / cell).floor() as i64 + 1).clamp(1, KEY_MAX + 1)
         });
         let mut grid = CellGrid {
@@ -41,8 +59,11 @@ impl<'a> CellGrid<'a> {
             origin: lo,
             cell,
             dims,
-            table: CellTable::default(),
-            order: Vec::new(),
+            bricks: dims.map(|d| (d + (1 << BRICK_SHIFT) - 1) >> BRICK_SHIFT),
+            table: BrickTable::default(),
+            starts: Vec::new(),
+            sorted: Vec::new(),
+            ids: Vec::new(),
         };
         let pairs: Vec<(u64, u32)> = points
             .par_iter()
@@ -51,8 +72,10 @@ impl<'a> CellGrid<'a> {
             .collect();
         let pairs = sort_pairs(pairs);
         let runs = run_starts(&pairs);
-        grid.table = CellTable::new(&pairs, &runs);
-        grid.order = pairs.into_par_iter().map(|(_, i)| i).collect();
+        grid.table = BrickTable::new(&pairs, &runs);
+        grid.starts = runs.iter().map(|&r| r as u32).collect();
+        grid.sorted = pairs.par_iter().map(|&(_, i)| points[i as usize]).collect();
+        grid.ids = pairs.into_par_iter().map(|(_, i)| i).collect();
         grid
     }
 
@@ -64,18 +87,44 @@ impl<'a> CellGrid<'a> {
         })
     }
 
-    /// The cell's row-major number in the grid: dense (below the cell count, at most 2^63, so
-    /// never [`EMPTY`]), which keeps key and point index packable into one u64 for the sort.
-    /// Only grouping matters here, not the order of the cells.
+    /// The cell's key: its brick's row-major number (below 2^57 with at most 2^19 bricks per
+    /// axis), then its place in the brick in the low six bits. Below 2^63, so never
+    /// [`EMPTY`], and packable with a point index into one u64 for the sort. Sorting by it puts
+    /// a brick's cells together, in the order of their bits in the brick's mask.
     fn key(&self, c: [i64; 3]) -> u64 {
-        ((c[0] * self.dims[1] + c[1]) * self.dims[2] + c[2]) as u64
+        let b = c.map(|x| x >> BRICK_SHIFT);
+        let brick = (b[0] * self.bricks[1] + b[1]) * self.bricks[2] + b[2];
+        let m = (1 << BRICK_SHIFT) - 1;
+        let local = ((c[0] & m) << (2 * BRICK_SHIFT)) | ((c[1] & m) << BRICK_SHIFT) | (c[2] & m);
+        ((brick as u64) << BRICK_CELLS.trailing_zeros()) | local as u64
     }
 
-    fn cell_points(&self, c: [i64; 3]) -> &[u32] {
-        match self.table.get(self.key(c)) {
-            Some((a, b)) => &self.order[a as usize..b as usize],
-            None => &[],
+    /// The range of `sorted` holding the cell's points; `memo` keeps the last brick looked up
+    /// (a query's next cell is mostly in the same brick).
+    fn cell_range(
+        &self,
+        c: [i64; 3],
+        memo: &mut Option<(u64, Option<(u64, u32)>)>,
+    ) -> (usize, usize) {
+        let key = self.key(c);
+        let brick = key >> BRICK_CELLS.trailing_zeros();
+        let found = match *memo {
+            Some((b, found)) if b == brick => found,
+            _ => {
+                let found = self.table.get(brick);
+                *memo = Some((brick, found));
+                found
+            }
+        };
+        let Some((mask, first)) = found else {
+            return (0, 0);
+        };
+        let bit = key & (BRICK_CELLS as u64 - 1);
+        if mask >> bit & 1 == 0 {
+            return (0, 0);
         }
+        let i = first as usize + (mask & ((1u64 << bit) - 1)).count_ones() as usize;
+        (self.starts[i] as usize, self.starts[i + 1] as usize)
     }
 
     /// Exact distance from point `q` to its nearest other point when it lies within `rings`
@@ -84,13 +133,15 @@ impl<'a> CellGrid<'a> {
         let p = self.points[q];
         let c = self.cell_of(&p);
         let mut best = f64::INFINITY;
+        let mut memo = None;
         for r in 0..=rings {
             for dx in -r..=r {
                 for dy in -r..=r {
                     let on_shell = dx.abs() == r || dy.abs() == r;
                     let mut dz = -r;
                     while dz <= r {
-                        self.scan_cell([c[0] + dx, c[1] + dy, c[2] + dz], q, &p, &mut best);
+                        let cc = [c[0] + dx, c[1] + dy, c[2] + dz];
+                        self.scan_cell(cc, q, &p, &mut best, &mut memo);
                         // Inside the shell's x-y extent only the two z faces are new.
                         dz += if on_shell || r == 0 { 1 } else { 2 * r };
                     }
@@ -124,13 +175,20 @@ impl<'a> CellGrid<'a> {
         walls.max(r as f64 * self.cell)
     }
 
-    fn scan_cell(&self, cc: [i64; 3], q: usize, p: &[f32; 3], best: &mut f64) {
+    fn scan_cell(
+        &self,
+        cc: [i64; 3],
+        q: usize,
+        p: &[f32; 3],
+        best: &mut f64,
+        memo: &mut Option<(u64, Option<(u64, u32)>)>,
+    ) {
         if (0..3).any(|k| cc[k] < 0 || cc[k] >= self.dims[k]) {
             return;
         }
-        for &j in self.cell_points(cc) {
-            if j as usize != q {
-                let o = self.points[j as usize];
+        let (a, b) = self.cell_range(cc, memo);
+        for (o, &id) in self.sorted[a..b].iter().zip(&self.ids[a..b]) {
+            if id as usize != q {
                 let d2: f64 = (0..3).map(|k| (o[k] as f64 - p[k] as f64).powi(2)).sum();
                 *best = best.min(d2);
             }
@@ -138,49 +196,59 @@ impl<'a> CellGrid<'a> {
     }
 }
 
-/// Occupied cells in an open-addressing hash table: a query looks up dozens of cells, and a
-/// probe into a table that is at most half full costs one or two cache misses where a binary
-/// search over a million keys costs twenty.
+/// Occupied bricks in an open-addressing hash table: a probe into a table that is at most half
+/// full costs one or two cache misses where a binary search over a million keys costs twenty.
 #[derive(Default)]
-struct CellTable {
-    /// (key, start, end) per slot; `key == EMPTY` marks a free slot.
-    slots: Vec<(u64, u32, u32)>,
+struct BrickTable {
+    /// (brick key, mask of its occupied cells, number of its first occupied cell) per slot;
+    /// `key == EMPTY` marks a free slot.
+    slots: Vec<(u64, u64, u32)>,
     mask: usize,
 }
 
-/// Cell keys lie below 2^63, so this value never occurs.
+/// Brick keys lie below 2^57, so this value never occurs.
 const EMPTY: u64 = u64::MAX;
 
-impl CellTable {
-    /// The table of the runs of sorted `pairs` (`runs` as from `run_starts`).
+impl BrickTable {
+    /// The table of the bricks of the runs of sorted `pairs` (`runs` as from `run_starts`).
     fn new(pairs: &[(u64, u32)], runs: &[usize]) -> Self {
+        let shift = BRICK_CELLS.trailing_zeros();
         let cells = runs.len() - 1;
-        let size = (2 * cells).next_power_of_two().max(2);
-        let mut t = CellTable {
+        let brick_of = |cell: usize| pairs[runs[cell]].0 >> shift;
+        let firsts: Vec<usize> = (0..cells)
+            .into_par_iter()
+            .filter(|&i| i == 0 || brick_of(i) != brick_of(i - 1))
+            .collect();
+        let size = (2 * firsts.len()).next_power_of_two().max(2);
+        let mut t = BrickTable {
             slots: vec![(EMPTY, 0, 0); size],
             mask: size - 1,
         };
-        for w in runs.windows(2) {
-            let key = pairs[w[0]].0;
-            let mut i = mix64(key) as usize & t.mask;
+        for (k, &first) in firsts.iter().enumerate() {
+            let end = firsts.get(k + 1).copied().unwrap_or(cells);
+            let brick = brick_of(first);
+            let occupied = (first..end).fold(0u64, |m, cell| {
+                m | 1 << (pairs[runs[cell]].0 & (BRICK_CELLS as u64 - 1))
+            });
+            let mut i = mix64(brick) as usize & t.mask;
             while t.slots[i].0 != EMPTY {
                 i = (i + 1) & t.mask;
             }
-            t.slots[i] = (key, w[0] as u32, w[1] as u32);
+            t.slots[i] = (brick, occupied, first as u32);
         }
         t
     }
 
-    /// The range of `order` holding the cell's points.
-    fn get(&self, key: u64) -> Option<(u32, u32)> {
+    /// The brick's mask of occupied cells and the number of its first occupied cell.
+    fn get(&self, brick: u64) -> Option<(u64, u32)> {
         if self.slots.is_empty() {
             return None;
         }
-        let mut i = mix64(key) as usize & self.mask;
+        let mut i = mix64(brick) as usize & self.mask;
         loop {
-            let (k, a, b) = self.slots[i];
-            if k == key {
-                return Some((a, b));
+            let (k, m, first) = self.slots[i];
+            if k == brick {
+                return Some((m, first));
             }
             if k == EMPTY {
                 return None;
