@@ -10,12 +10,12 @@ use crate::grid::ViewGrid;
 use crate::map::Tap;
 use crate::predictions::{Modality, Predictions};
 
-/// Per-thread buffers of [`voxel_consensus`]: sampled values, observation weights, (value,
-/// weight) pairs, one channel, MAD scratch.
-type Scratch = (Vec<f32>, Vec<f32>, Vec<(f32, f32)>, Vec<f32>, Vec<f32>);
+/// Per-thread buffers of [`voxel_consensus`]: the members' records, their observation
+/// weights, one channel's (value, weight) pairs and values, MAD scratch.
+type Scratch = (Vec<Record>, Vec<f32>, Vec<(f32, f32)>, Vec<f32>, Vec<f32>);
 
 /// The initial prediction at every observation, all modalities' channels interleaved and the
-/// observation's confidence after them, `[N, channels + 1]`, read bilinearly at the observation's pixel mapped from the geometry grid to the
+/// observation's confidence after them (a [`Record`] each), read bilinearly at the observation's pixel mapped from the geometry grid to the
 /// prediction grid through the original image. An observation off a cropped prediction grid has
 /// no prediction: all its channels are NaN, which drops it from every channel's statistics.
 ///
@@ -30,41 +30,47 @@ fn sample_observations(
     chans: &[usize],
     p: &Predictions,
     obs: &Observations,
-) -> Vec<f32> {
-    let total: usize = chans.iter().sum();
+) -> Vec<Record> {
     let to_pred: Vec<_> = geo_views
         .iter()
         .zip(&p.views)
         .map(|(g, pv)| g.affine_to(pv))
         .collect();
-    let mut samples = vec![0f32; obs.len() * (total + 1)];
+    let mut samples = vec![[0f32; RECORD]; obs.len()];
     samples
-        .par_chunks_mut(total + 1)
+        .par_iter_mut()
         .enumerate()
         .with_min_len(4096)
         .for_each(|(j, record)| {
-            let (out, conf) = record.split_at_mut(total);
-            conf[0] = obs.conf[j];
+            // Two floats of room past the channels: each map's read below writes three.
+            let mut out = [f32::NAN; RECORD + 2];
             let view = obs.view[j] as usize;
             let px = obs.pixel[j] as usize;
             let (u, vv) = to_pred[view].apply((px % geo_width) as f64, (px / geo_width) as f64);
             let first = &maps[0][view];
             // A prediction grid may be a crop: what lies off it has no prediction.
-            if !on_grid(first.width, first.height, u, vv) {
-                out.fill(f32::NAN);
-                return;
+            if on_grid(first.width, first.height, u, vv) {
+                let tap = Tap::new(first.width, first.height, u, vv);
+                let mut at = 0;
+                for (k, m) in maps.iter().enumerate() {
+                    let buf: &mut [f32; 3] = out[at..].first_chunk_mut().expect("room for 3");
+                    m[view].read(&tap, buf);
+                    at += chans[k];
+                }
+                out[at..].fill(f32::NAN);
             }
-            let tap = Tap::new(first.width, first.height, u, vv);
-            let mut at = 0;
-            for (k, m) in maps.iter().enumerate() {
-                let mut buf = [0f32; 3];
-                m[view].read(&tap, &mut buf);
-                out[at..at + chans[k]].copy_from_slice(&buf[..chans[k]]);
-                at += chans[k];
-            }
+            out[CONF] = obs.conf[j];
+            *record = *out.first_chunk().expect("a record's floats");
         });
     samples
 }
+
+/// An observation's sample: up to five channels (the modalities present, in order; NaN after
+/// them) and its confidence, fixed-size so that every copy of one is a few moves, not a call.
+type Record = [f32; RECORD];
+const RECORD: usize = 6;
+/// Where a record keeps the confidence.
+const CONF: usize = RECORD - 1;
 
 /// Eq. 1 for every modality at once: weighted median and scaled MAD per channel over each
 /// voxel's observations (their samples from [`sample_observations`]), or with
@@ -100,17 +106,17 @@ pub(super) fn voxel_consensus(
                 vals.clear();
                 weights.clear();
                 for &j in members {
-                    let record = &samples[j as usize * (total + 1)..][..total + 1];
-                    vals.extend_from_slice(&record[..total]);
-                    weights.push(observation_weight(record[total], nv));
+                    let record = samples[j as usize];
+                    vals.push(record);
+                    weights.push(observation_weight(record[CONF], nv));
                 }
                 for ch in 0..total {
                     pairs.clear();
                     col.clear();
                     // Non-finite samples (holes in a prediction, points off a cropped grid) are
                     // not observations.
-                    for (k, &w) in weights.iter().enumerate() {
-                        let y = vals[k * total + ch];
+                    for (record, &w) in vals.iter().zip(weights.iter()) {
+                        let y = record[ch];
                         if y.is_finite() {
                             pairs.push((y, w));
                             col.push(y);
