@@ -15,7 +15,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use memmap2::Mmap;
+use memmap2::{Mmap, MmapOptions};
 use safetensors::tensor::TensorInfo as HeaderEntry;
 use safetensors::SafeTensors;
 use serde_json::{Map as JsonMap, Value};
@@ -45,7 +45,9 @@ pub struct TensorInfo {
 /// (SIGBUS) instead of failing with an error, which is the price of not copying it.
 pub struct SafetensorsFile {
     path: PathBuf,
-    map: Arc<Mmap>,
+    /// Kept open for the maps of lent tensors.
+    file: File,
+    map: Mmap,
     data_start: usize,
     tensors: BTreeMap<String, TensorInfo>,
     metadata: BTreeMap<String, String>,
@@ -199,7 +201,8 @@ impl SafetensorsFile {
             .collect();
         Ok(SafetensorsFile {
             path: path.to_path_buf(),
-            map: Arc::new(map),
+            file,
+            map,
             data_start,
             tensors,
             metadata,
@@ -248,21 +251,30 @@ impl SafetensorsFile {
         ))
     }
 
-    /// A float tensor as [`Floats`], with its shape: lent from the map without a copy when it
-    /// is f32 at a 4-aligned offset on a little-endian machine (the values stay mapped for as
-    /// long as any part of them is held), else converted into a buffer of its own.
+    /// A float tensor as [`Floats`], with its shape: lent from a map of its own bytes without a
+    /// copy when it is f32 at a 4-aligned offset on a little-endian machine, else converted into
+    /// a buffer of its own. A map per tensor, so that the memory of each is given back when its
+    /// values are dropped (the geometry's points go after the confidence filter while its depth
+    /// maps stay to the end: one map of the whole file kept every page of it that was read).
     pub fn read_floats(&mut self, name: &str) -> Result<(Vec<usize>, Floats)> {
         let (info, bytes) = self.raw(name)?;
         let shape = info.shape.clone();
-        let aligned = bytes.as_ptr().align_offset(std::mem::align_of::<f32>()) == 0;
-        if info.dtype == "F32" && aligned && cfg!(target_endian = "little") {
-            let start = self.data_start + info.begin;
-            let lent = Mapped {
-                map: self.map.clone(),
-                start,
-                len: bytes.len() / 4,
-            };
-            return Ok((shape, Floats::lent(Arc::new(lent))));
+        let offset = self.data_start + info.begin;
+        let lendable = info.dtype == "F32"
+            && !bytes.is_empty()
+            && offset.is_multiple_of(std::mem::align_of::<f32>())
+            && cfg!(target_endian = "little");
+        if lendable {
+            // SAFETY: as the file's own map (see `open`): only read, and inputs are not
+            // modified while a command runs.
+            let map = unsafe {
+                MmapOptions::new()
+                    .offset(offset as u64)
+                    .len(bytes.len())
+                    .map(&self.file)
+            }
+            .map_err(|e| Error::io(&self.path, e))?;
+            return Ok((shape, Floats::lent(Arc::new(Mapped(map)))));
         }
         let data = self.convert_f32(name, &info.dtype, bytes)?;
         Ok((shape, data.into()))
@@ -379,21 +391,16 @@ fn fix_endianness(data: &mut [f32]) {
     }
 }
 
-/// f32 values inside a file's map, lent to [`Floats`].
-struct Mapped {
-    map: Arc<Mmap>,
-    /// Byte offset of the first value: 4-aligned within the (page-aligned) map.
-    start: usize,
-    /// Values.
-    len: usize,
-}
+/// A map of f32 values (at a 4-aligned address: the map starts at a page boundary plus the
+/// file offset's remainder), lent to [`Floats`].
+struct Mapped(Mmap);
 
 // SAFETY: the map is never written through and lives as long as this (it is held here), so the
 // slice is the same on every call; that nothing else writes the file while it is mapped is the
 // reader's standing condition on every input (see `SafetensorsFile`).
 unsafe impl Lender for Mapped {
     fn values(&self) -> &[f32] {
-        bytemuck::cast_slice(&self.map[self.start..self.start + 4 * self.len])
+        bytemuck::cast_slice(&self.0)
     }
 }
 
