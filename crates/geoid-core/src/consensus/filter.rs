@@ -41,9 +41,13 @@ pub(super) fn filter_points(
             (cols, rows)
         })
         .collect();
-    let inside = |view: usize, px: usize| -> bool {
+    // Every pixel of `view` with whether it lies on the original image, row by row (the
+    // division a pixel number would need per point cost more than the tests themselves).
+    let pixels = |view: usize| {
         let (cols, rows) = &on_image[view];
-        cols[px % w] && rows[px / w]
+        rows.iter()
+            .flat_map(move |&row| cols.iter().map(move |&col| row && col))
+            .enumerate()
     };
     // Pass 1: the candidate confidences (for the quantile) and the drop counts.
     let parts: Vec<(Vec<f32>, usize, usize)> = (0..g.num_views())
@@ -51,10 +55,10 @@ pub(super) fn filter_points(
         .map(|view| {
             let mut conf = Vec::with_capacity(n);
             let (mut nonfinite, mut outside) = (0, 0);
-            for px in 0..n {
+            for (px, inside) in pixels(view) {
                 match valid(view, px) {
                     None => nonfinite += 1,
-                    Some(_) if !inside(view, px) => outside += 1,
+                    Some(_) if !inside => outside += 1,
                     Some(i) => conf.push(g.world_points_conf[i]),
                 }
             }
@@ -109,10 +113,10 @@ pub(super) fn filter_points(
             .enumerate()
             .for_each(|(v, (pos, view, pixel, conf))| {
                 let mut k = 0;
-                for px in 0..n {
+                for (px, inside) in pixels(v) {
                     let Some(i) = valid(v, px) else { continue };
                     let c = g.world_points_conf[i];
-                    if c >= thr && inside(v, px) {
+                    if c >= thr && inside {
                         pos[k] = [
                             g.world_points[3 * i],
                             g.world_points[3 * i + 1],
