@@ -519,6 +519,28 @@ fn write_words<W: Write>(w: &mut W, words: &[u32]) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Writes into a file at an offset that advances with each write (positional writes, which
+/// threads writing different ranges of one file can issue at once).
+#[cfg(unix)]
+struct At<'f> {
+    file: &'f File,
+    at: u64,
+}
+
+#[cfg(unix)]
+impl Write for At<'_> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        use std::os::unix::fs::FileExt;
+        let n = self.file.write_at(buf, self.at)?;
+        self.at += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
 /// Collects tensors and metadata, then writes one safetensors file atomically.
 ///
 /// Not the crate's `serialize_to_file`: that wants each tensor as one contiguous slice, so the
@@ -591,13 +613,41 @@ impl<'a> SafetensorsWriter<'a> {
         while !header.len().is_multiple_of(8) {
             header.push(b' ');
         }
+        let tensors = &self.tensors;
         write_atomic_with(path, self.durability, |w| {
             w.write_all(&(header.len() as u64).to_le_bytes())?;
             w.write_all(&header)?;
-            for (_, _, data) in &self.tensors {
-                data.write_to(w)?;
+            #[cfg(unix)]
+            {
+                // The tensors in parallel, each at its place: copying 150 MB into the page
+                // cache (the consensus file at 16 views) is most of a write, and one core
+                // copies at about half the speed two do.
+                use rayon::prelude::*;
+                w.flush()?;
+                let file: &File = w.get_ref();
+                let mut at = 8 + header.len() as u64;
+                let starts: Vec<u64> = tensors
+                    .iter()
+                    .map(|(_, _, data)| {
+                        let start = at;
+                        at += data.byte_len() as u64;
+                        start
+                    })
+                    .collect();
+                tensors
+                    .par_iter()
+                    .zip(starts)
+                    .try_for_each(|((_, _, data), start)| {
+                        data.write_to(&mut At { file, at: start })
+                    })
             }
-            Ok(())
+            #[cfg(not(unix))]
+            {
+                for (_, _, data) in tensors {
+                    data.write_to(w)?;
+                }
+                Ok(())
+            }
         })
     }
 }
