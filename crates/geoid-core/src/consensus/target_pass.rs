@@ -258,9 +258,20 @@ fn view_targets(
     stack.resize(width * height * CHANNELS + LANES - CHANNELS, 0.0);
     for (m, mc) in maps.iter().zip(mcs) {
         let sl = SLOTS[slot_of(mc.modality)];
-        let c = sl.channels;
-        for (dst, src) in stack.chunks_exact_mut(CHANNELS).zip(m.data.chunks_exact(c)) {
-            dst[sl.first..sl.first + c].copy_from_slice(src);
+        let pixels = stack.chunks_exact_mut(CHANNELS);
+        // Fixed-size copies per pixel: with the channel count only known at run time each was
+        // a call to memcpy, 600 K of them per view.
+        match sl.channels {
+            3 => {
+                for (dst, src) in pixels.zip(m.data.as_chunks::<3>().0) {
+                    dst[sl.first..sl.first + 3].copy_from_slice(src);
+                }
+            }
+            _ => {
+                for (dst, &src) in pixels.zip(m.data.iter()) {
+                    dst[sl.first] = src;
+                }
+            }
         }
     }
     sums.clear();
