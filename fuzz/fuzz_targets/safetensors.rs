@@ -1,4 +1,4 @@
-//! The safetensors reader: header checks, then every tensor read in full.
+//! The safetensors reader: header checks, then every tensor read in full, copied and lent.
 #![no_main]
 #[path = "common.rs"]
 mod common;
@@ -14,6 +14,10 @@ fuzz_target!(|data: &[u8]| {
         for n in names {
             let _ = f.read_f32(&n);
             let _ = f.read_i64(&n);
+            // A lent tensor's own map: every value read through it.
+            if let Ok((_, v)) = f.read_floats(&n) {
+                std::hint::black_box(v.iter().copied().fold(0.0f32, f32::max));
+            }
         }
     }
 });
