@@ -35,9 +35,11 @@ const MAGIC: &[u8] = b"\x93NUMPY";
 /// otherwise; a much larger "header" means the file is not what it claims to be.
 const MAX_HEADER: usize = 1 << 20;
 
-/// Deepest bracket nesting accepted in a header. Real headers nest two levels; the literal
-/// parser and the values it builds recurse per level, so garbage must not reach them deep.
-const MAX_NESTING: usize = 16;
+/// Deepest bracket nesting accepted in a header. Real headers nest two levels (a structured
+/// dtype, refused later with its own message, four). The literal parser backtracks over
+/// unclosed brackets, three times longer per level (0.03 s at 7 levels, 1.5 s at 11, 13 s at
+/// 13: a fuzzer's input once hung CI at 16), so garbage must not reach it deep.
+const MAX_NESTING: usize = 6;
 
 /// Most elements reserved up front from a header's claim. A corrupt archive must not make us
 /// reserve gigabytes before any data arrives; past this the vector grows as data is read.
@@ -589,6 +591,23 @@ pub(crate) mod tests {
         deep[10..10 + 40].copy_from_slice(&[b'['; 40]);
         let err = read_npy(&deep, p()).unwrap_err().to_string();
         assert!(err.contains("nested too deeply"), "{err}");
+        // Unclosed brackets make the parser backtrack, threefold per level: seven are refused
+        // before it, six reach it (and fail there at once).
+        let unclosed = |levels: usize| {
+            let h = format!("{{'fortran_order': {}Fa", "{".repeat(levels - 1));
+            let mut b = MAGIC.to_vec();
+            b.extend_from_slice(&[1, 0]);
+            b.extend_from_slice(&(h.len() as u16).to_le_bytes());
+            b.extend_from_slice(h.as_bytes());
+            read_npy(&b, p()).unwrap_err().to_string()
+        };
+        let err = unclosed(7);
+        assert!(err.contains("nested too deeply"), "{err}");
+        let err = unclosed(6);
+        assert!(
+            !err.contains("nested too deeply") && err.contains(".npy header"),
+            "{err}"
+        );
         let err = read_npy(&npy("<f4", false, &[1 << 40, 1 << 40], &[], 1), p())
             .unwrap_err()
             .to_string();
