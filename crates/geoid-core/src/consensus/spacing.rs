@@ -27,8 +27,8 @@ const KEY_MAX: i64 = (1 << KEY_BITS) - 1;
 /// hash table and each point a read at its original place, both cache misses, the cells are
 /// now grouped into bricks of 4 x 4 x 4 (one probe finds a brick's occupied cells as a bit mask,
 /// and the 27 cells of the first ring lie in three or four bricks on average), and each cell's
-/// points are consecutive in memory. At 16 views this stage took 0.18-0.25 s, two thirds of it
-/// in those two reads.
+/// points are consecutive in memory. At 16 views the queries spent two thirds of their time
+/// in those two reads (the stage 0.18-0.25 s before, 0.14-0.15 s after).
 struct CellGrid<'a> {
     points: &'a [[f32; 3]],
     origin: [f64; 3],
