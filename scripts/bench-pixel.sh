@@ -6,6 +6,9 @@
 #   bash scripts/bench-pixel.sh                 # both parts below
 #   bash scripts/bench-pixel.sh main [SCENES]   # V = 4, 8, 16, 32, k = 5, true + perturbed geometry
 #                                               # (default: tabletop room courtyard)
+#   bash scripts/bench-pixel.sh median [SCENES] # the same with the paper's median consensus (the
+#                                               # pixel model's default is the mean) into
+#                                               # docs/bench/pixel/median/
 #   bash scripts/bench-pixel.sh ablations       # tabletop, perturbed geometry, V = 8, k = 5,
 #                                               # then the whole tabletop benchmark at lr 0.01
 #
@@ -28,17 +31,28 @@ if [ "$what" = all ] || [ "$what" = main ]; then
       --out "$out/$scene"
   done
 fi
+if [ "$what" = all ] || [ "$what" = median ]; then
+  for scene in $scenes; do
+    "$geoid" -q bench consistency --scene "data/scenes/$scene" --model pixel --device cpu \
+      --estimator median --out "$out/median/$scene"
+  done
+fi
 
 # Table 3: one change each against the defaults (median, outlier rejection with k = 3, Adam,
-# guidance on the last 80 % of the steps, the model's learning rate).
+# guidance on the last 80 % of the steps) at lr 0.05 and the median, the model's defaults when
+# they were made: `defaults` is lr 0.05, and today's defaults (lr 0.01, the mean, chosen in
+# docs/bench/pixel/tuning.md) are the main run.
 ablate() {
   local name=$1
   shift
+  local lr=(--lr 0.05) est=(--estimator median)
+  [[ " $* " == *" --lr "* ]] && lr=()
+  [[ " $* " == *" --estimator "* ]] && est=()
   "$geoid" -q bench consistency --scene data/scenes/tabletop --model pixel --device cpu \
-    --geometry perturbed --views 8 --subsets 5 --out "$out/ablations/$name" "$@" > /dev/null
+    --geometry perturbed --views 8 --subsets 5 --out "$out/ablations/$name" "${lr[@]}" "${est[@]}" "$@" > /dev/null
   echo "$name $*"
 }
-[ "$what" = main ] && exit 0
+[ "$what" = main ] || [ "$what" = median ] && exit 0
 ablate defaults
 ablate mean --estimator mean
 ablate no-outlier-rejection --outlier-k inf
@@ -48,9 +62,6 @@ ablate lr-0.01 --lr 0.01
 ablate lr-0.2 --lr 0.2
 ablate sgd-1e-4 --optimizer sgd --lr 1e-4
 ablate sgd-1e-3 --optimizer sgd --lr 1e-3
-
-"$geoid" -q bench consistency --scene data/scenes/tabletop --model pixel --device cpu --lr 0.01 \
-  --out "$out/tabletop-lr-0.01" > /dev/null
 
 {
   echo "Ablations (paper table 3) on tabletop, perturbed geometry, 8 views, 5 subsets: held-out MAD and"

@@ -13,6 +13,8 @@ Run (from the repository root). 32 views at 384x288, 32 samples, took 1537 s (ro
 (tabletop) and 786 s (courtyard) on the 2-core development VM shared with other builds:
 
     ~/.cache/geoid/bpy-venv/bin/python scripts/scenes/render_scenes.py --out data/scenes
+    ~/.cache/geoid/bpy-venv/bin/python scripts/scenes/render_scenes.py --out data/validation \
+        --scenes study,patio                            # the tuning scenes (7.5 min each)
     ~/.cache/geoid/bpy-venv/bin/python scripts/scenes/render_scenes.py --out /tmp/s \
         --scenes tabletop --views 4 --samples 8        # a quick look
 
@@ -361,18 +363,21 @@ def scene_tabletop(rng, n):
     return handheld_path(n, (0.0, 0.0), 0.95, 0.55, 2.6, (0.0, 0.05, 0.05), rng, start=-math.pi / 2, wobble=0.03)
 
 
+def world_hdri(file, strength):
+    """Lights the world with one of Blender's bundled HDRIs."""
+    nt = bpy.context.scene.world.node_tree
+    env = nt.nodes.new("ShaderNodeTexEnvironment")
+    hdri = os.path.join(bpy.utils.system_resource("DATAFILES", path="studiolights/world"), file)
+    env.image = bpy.data.images.load(hdri)
+    bg = nt.nodes["Background"]
+    bg.inputs["Strength"].default_value = strength
+    nt.links.new(env.outputs["Color"], bg.inputs["Color"])
+
+
 def scene_courtyard(rng, n):
     """An outdoor-like yard under Blender's bundled courtyard HDRI and a sun: grassy ground, a
     brick hut, rocks, a metal post and a bench; the sky is visible (no depth there)."""
-    world = bpy.context.scene.world
-    world.use_nodes = True
-    nt = world.node_tree
-    env = nt.nodes.new("ShaderNodeTexEnvironment")
-    hdri = os.path.join(bpy.utils.system_resource("DATAFILES", path="studiolights/world"), "courtyard.exr")
-    env.image = bpy.data.images.load(hdri)
-    bg = nt.nodes["Background"]
-    bg.inputs["Strength"].default_value = 1.0
-    nt.links.new(env.outputs["Color"], bg.inputs["Color"])
+    world_hdri("courtyard.exr", 1.0)
     grass = material("grass", colour("noise", (0.12, 0.3, 0.06), (0.3, 0.4, 0.12), 2.0), 0.85, 0.0, 0.1)
     brick = material("brick", colour("brick", (0.55, 0.25, 0.15), (0.6, 0.6, 0.55), 2.5), 0.8, 0.0)
     roof = material("roof", colour("plain", (0.25, 0.25, 0.28)), 0.5, 0.0)
@@ -395,7 +400,92 @@ def scene_courtyard(rng, n):
     return handheld_path(n, (0.0, 0.8), 5.0, 1.6, 1.6, (0.0, 1.5, 0.8), rng, start=-math.pi / 2, wobble=0.1)
 
 
-SCENES = {"room": scene_room, "tabletop": scene_tabletop, "courtyard": scene_courtyard}
+def scene_study(rng, n):
+    """A study, for tuning only: a desk with a ceramic mug, an aluminium ball, a brass ring, a
+    plaster bust and a row of books, a rug, painted walls with a tiled one; a window-like area
+    light and a warm lamp."""
+    rug = material("rug", colour("checker", (0.55, 0.12, 0.1), (0.85, 0.8, 0.65), 5.0), 0.95, 0.0)
+    paint = material("paint", colour("plain", (0.55, 0.62, 0.7)), 0.85, 0.0)
+    tiles = material("tiles", colour("brick", (0.2, 0.35, 0.4), (0.9, 0.9, 0.88), 4.0), 0.25, 0.0)
+    desk = material("desk", colour("wave", (0.55, 0.33, 0.15), (0.35, 0.2, 0.08), 2.5), 0.4, 0.0, 0.1)
+    ceramic = material("ceramic", colour("plain", (0.88, 0.87, 0.82)), 0.12, 0.0)
+    aluminium = material("aluminium", colour("plain", (0.91, 0.92, 0.92)), 0.35, 1.0)
+    brass = material("brass", colour("noise", (0.9, 0.72, 0.35), (0.75, 0.55, 0.25), 15.0), 0.2, 1.0)
+    plaster = material("plaster", colour("plain", (0.8, 0.78, 0.72)), 0.7, 0.0)
+    leather = material("leather", colour("voronoi", (0.3, 0.12, 0.06), (0.18, 0.07, 0.03), 10.0), 0.6, 0.0)
+    blue = material("blue", colour("plain", (0.08, 0.15, 0.55)), 0.45, 0.0)
+    yellow = material("yellow", colour("plain", (0.85, 0.7, 0.1)), 0.5, 0.0)
+    # Room 5 x 4 x 2.6 m.
+    box("floor", (0, 0, -0.05), (5, 4, 0.1), rug)
+    box("ceiling", (0, 0, 2.65), (5, 4, 0.1), paint)
+    box("wall_back", (0, 2.05, 1.3), (5, 0.1, 2.6), tiles)
+    box("wall_left", (-2.55, 0, 1.3), (0.1, 4, 2.6), paint)
+    box("wall_right", (2.55, 0, 1.3), (0.1, 4, 2.6), paint)
+    box("wall_front", (0, -2.05, 1.3), (5, 0.1, 2.6), paint)
+    box("desk", (0.2, 1.2, 0.72), (1.8, 0.8, 0.05), desk)
+    for sx in (-0.62, 1.02):
+        box("desk_side", (sx, 1.2, 0.35), (0.05, 0.75, 0.7), desk)
+    cylinder("mug", (-0.35, 1.05, 0.8), 0.05, 0.11, ceramic)
+    sphere("ball", (0.05, 1.3, 0.86), 0.11, aluminium)
+    torus("ring", (0.45, 0.95, 0.77), 0.09, 0.03, brass)
+    monkey("bust", (0.8, 1.35, 0.87), 0.22, plaster, rot_z=-0.4)
+    x = -0.5
+    while x < -0.05:
+        w = rng.uniform(0.035, 0.07)
+        h = rng.uniform(0.18, 0.28)
+        mat = (leather, blue, yellow)[rng.randrange(3)]
+        box("book", (x + w / 2, 1.45, 0.745 + h / 2), (w, 0.2, h), mat)
+        x += w + 0.008
+    box("chair_seat", (0.1, 0.45, 0.45), (0.5, 0.5, 0.05), leather, rot_z=0.2)
+    box("cabinet", (-1.9, 1.6, 0.5), (0.8, 0.7, 1.0), blue)
+    sphere("cabinet_knob", (-1.9, 1.23, 0.7), 0.04, brass)
+    light("AREA", (-2.4, 0.0, 1.6), 45.0, size=1.5, target=(0.2, 1.2, 0.8), colour_=(0.9, 0.95, 1.0))
+    light("POINT", (1.4, 1.5, 1.5), 20.0, size=0.08, colour_=(1.0, 0.8, 0.55))
+    return handheld_path(n, (0.2, 0.1), 1.15, 1.25, 2.0, (0.2, 1.2, 0.8), rng, start=-math.pi / 2, wobble=0.04)
+
+
+def scene_patio(rng, n):
+    """A patio, for tuning only: stone paving under Blender's bundled forest HDRI and a low sun,
+    a painted planter with a shrub-like rock, steel bollards, a wooden table with a copper bowl,
+    a ball; the sky is visible (no depth there)."""
+    world_hdri("forest.exr", 0.8)
+    paving = material("paving", colour("brick", (0.45, 0.43, 0.4), (0.25, 0.24, 0.22), 1.5), 0.75, 0.0, 0.1)
+    planter = material("planter", colour("plain", (0.7, 0.3, 0.12)), 0.6, 0.0)
+    shrub = material("shrub", colour("noise", (0.08, 0.25, 0.05), (0.2, 0.35, 0.1), 6.0), 0.9, 0.0)
+    steel = material("steel", colour("plain", (0.75, 0.76, 0.78)), 0.2, 1.0)
+    teak = material("teak", colour("wave", (0.5, 0.3, 0.15), (0.3, 0.18, 0.09), 3.0), 0.5, 0.0)
+    copper = material("copper", colour("plain", (0.95, 0.58, 0.42)), 0.25, 1.0)
+    ball = material("ball", colour("checker", (0.9, 0.9, 0.9), (0.05, 0.05, 0.05), 8.0), 0.4, 0.0)
+    wall = material("wall", colour("voronoi", (0.8, 0.75, 0.65), (0.6, 0.55, 0.45), 3.0), 0.85, 0.0)
+    box("ground", (0, 0, -0.05), (24, 24, 0.1), paving)
+    box("wall", (0, 3.5, 0.6), (6.0, 0.3, 1.2), wall)
+    box("planter", (-1.6, 1.6, 0.3), (0.9, 0.9, 0.6), planter)
+    rock("shrub", (-1.6, 1.6, 0.85), (0.45, 0.45, 0.4), shrub, seed=SEED + 10)
+    for i, x in enumerate((1.2, 1.8, 2.4)):
+        cylinder(f"bollard{i}", (x, 0.2 + 0.3 * i, 0.4), 0.06, 0.8, steel)
+        sphere(f"bollard_cap{i}", (x, 0.2 + 0.3 * i, 0.82), 0.065, steel)
+    box("table", (0.0, 1.4, 0.7), (1.2, 0.8, 0.05), teak)
+    for sx in (-0.5, 0.5):
+        for sy in (1.1, 1.7):
+            box("table_leg", (sx, sy, 0.34), (0.05, 0.05, 0.68), teak)
+    sphere("bowl", (0.15, 1.4, 0.76), 0.12, copper)
+    sphere("ball", (0.9, -0.4, 0.15), 0.15, ball)
+    light("SUN", (0, 0, 10), 1.2, size=0.03, target=(-1.5, 1.0, 0.0))
+    return handheld_path(n, (0.0, 0.8), 2.7, 1.4, 1.8, (0.0, 1.4, 0.5), rng, start=-math.pi / 2, wobble=0.06)
+
+
+SCENES = {
+    "room": scene_room,
+    "tabletop": scene_tabletop,
+    "courtyard": scene_courtyard,
+    "study": scene_study,
+    "patio": scene_patio,
+}
+
+# The benchmark's scenes (data/scenes/); the others tune defaults (data/validation/) and are
+# never scored as results, so the defaults are not fitted to the benchmark.
+BENCHMARK = ("room", "tabletop", "courtyard")
+LENS_MM = {"tabletop": 35.0, "study": 28.0}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -551,7 +641,7 @@ def render_scene(name, out_root, views, width, height, samples):
         os.makedirs(os.path.join(out, sub))
     setup_render(width, height, samples, tmp)
     cam_data = bpy.data.cameras.new("cam")
-    cam_data.lens = 24.0 if name != "tabletop" else 35.0
+    cam_data.lens = LENS_MM.get(name, 24.0)
     cam_data.sensor_width = 36.0
     cam_data.sensor_fit = "HORIZONTAL"
     cam_obj = bpy.data.objects.new("cam", cam_data)
@@ -609,7 +699,7 @@ def main():
     argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True)
-    p.add_argument("--scenes", default=",".join(SCENES))
+    p.add_argument("--scenes", default=",".join(BENCHMARK), help=f"of {', '.join(SCENES)}")
     p.add_argument("--views", type=int, default=32)
     p.add_argument("--width", type=int, default=384)
     p.add_argument("--height", type=int, default=288)

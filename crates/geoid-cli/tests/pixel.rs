@@ -245,4 +245,37 @@ fn demo_and_bench_run_the_embedded_model_on_a_scene() {
         assert!(r["guided_mad"]["mean"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["guided_quality"]["mean"].as_f64().unwrap() > 0.0, "{r}");
     }
+
+    // --align-gain guides the same views to other albedo targets.
+    let aligned = dir.path().join("bench-aligned");
+    ok(&[
+        "-q",
+        "bench",
+        "consistency",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--model",
+        "pixel",
+        "--views",
+        "2",
+        "--subsets",
+        "1",
+        "--steps",
+        "2",
+        "--resolution",
+        "48",
+        "--device",
+        "cpu",
+        "--align-gain",
+        "--out",
+        aligned.to_str().unwrap(),
+    ]);
+    let with: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(aligned.join("consistency.json")).unwrap())
+            .unwrap();
+    assert_eq!(with["model"]["align_gain"], true);
+    assert_eq!(report["model"]["align_gain"], false);
+    let albedo = |r: &serde_json::Value| r["rows"][0]["guided_mad"]["mean"].as_f64().unwrap();
+    assert_eq!(with["rows"][0]["modality"], "albedo");
+    assert_ne!(albedo(&with), albedo(&report));
 }

@@ -133,6 +133,15 @@ fn run_writes_everything_and_a_rerun_skips_every_stage() {
     changed.extend(["--optimizer".to_string(), "sgd".to_string()]);
     ok(&strs(&changed));
     assert_eq!(skipped(&out), ["geometry", "unguided", "consensus"]);
+
+    // So does --align-gain, which reads the unguided albedo and moves the guided one.
+    let albedo = out.join("guided/predictions.safetensors");
+    let plain = std::fs::read(&albedo).unwrap();
+    changed.push("--align-gain".to_string());
+    ok(&strs(&changed));
+    assert_eq!(skipped(&out), ["geometry", "unguided", "consensus"]);
+    assert_eq!(summary(&out)["align_gain"], true);
+    assert_ne!(std::fs::read(&albedo).unwrap(), plain);
 }
 
 #[test]

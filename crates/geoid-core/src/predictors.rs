@@ -22,8 +22,13 @@ struct Entry {
     hub_id: Option<&'static str>,
     paper_steps: usize,
     paper_lr: f64,
+    guide_from: f64,
+    estimator: Estimator,
     paper_resolution: i64,
 }
+
+use crate::consensus::Estimator;
+use crate::guidance::GUIDE_FROM;
 
 /// The Hub id of the Marigold checkpoint the paper uses.
 pub const MARIGOLD_IID_APPEARANCE: &str = "prs-eth/marigold-iid-appearance-v1-1";
@@ -41,6 +46,8 @@ const MARIGOLD: Entry = Entry {
     hub_id: Some(MARIGOLD_IID_APPEARANCE),
     paper_steps: 10,
     paper_lr: 50.0,
+    guide_from: GUIDE_FROM,
+    estimator: Estimator::Median,
     paper_resolution: PAPER_RESOLUTION,
 };
 
@@ -51,18 +58,26 @@ const RGBX: Entry = Entry {
     hub_id: Some(RGB_TO_X),
     paper_steps: 50,
     paper_lr: 10.0,
+    guide_from: GUIDE_FROM,
+    estimator: Estimator::Median,
     paper_resolution: PAPER_RESOLUTION,
 };
 
-/// The pixel model's own measured defaults (its latent is the maps themselves, in [-1, 1]):
-/// 10 steps at its 96 px training scale.
+/// The pixel model's own defaults (its latent is the maps themselves, in [-1, 1]): 10 steps
+/// at its 96 px training scale; Adam at lr 0.01 on the last 80 % of the steps and the mean
+/// estimator, chosen on the validation scenes (`scripts/tune-pixel.sh`,
+/// docs/bench/pixel/tuning.md): lr 0.05 costs albedo PSNR nearly everywhere, 0.005 leaves the
+/// MAD within 20 % of unguided, and with this model's few, jointly wrong views the median
+/// picks one view's value where the mean averages them (-0.7 dB against -0.04 on the study).
 const PIXEL: Entry = Entry {
     name: "pixel",
     aliases: &[],
     about: "geoid's small pixel-space model (2 M parameters, 96 px), trained on procedural renders and embedded in the binary: the whole method with no download, in seconds on a CPU",
     hub_id: None,
     paper_steps: 10,
-    paper_lr: 0.05,
+    paper_lr: 0.01,
+    guide_from: GUIDE_FROM,
+    estimator: Estimator::Mean,
     paper_resolution: 96,
 };
 
@@ -119,6 +134,19 @@ impl PredictorKind {
     /// pixel model's measured choice.
     pub const fn paper_lr(self) -> f64 {
         self.entry().paper_lr
+    }
+
+    /// Share of the steps left unguided at the start: the paper's 0.2 (guidance on the last
+    /// 80 %) for the published predictors; the pixel model's choice on the validation scenes.
+    pub const fn default_guide_from(self) -> f64 {
+        self.entry().guide_from
+    }
+
+    /// The voxel estimator of a run with this predictor: the paper's weighted median for the
+    /// published predictors, the mean for the pixel model (`--estimator median` is the
+    /// paper's method with it). A consensus made without a predictor takes the paper's.
+    pub const fn default_estimator(self) -> Estimator {
+        self.entry().estimator
     }
 
     /// Processing resolution of the paper's runs (512); the pixel model's training scale.

@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use geoid_core::consensus::Consensus;
-use geoid_core::predictions::Predictions;
+use geoid_core::guidance::gain;
+use geoid_core::map::Map;
+use geoid_core::predictions::{Modality, Predictions};
 use geoid_core::scene::Scene;
 use geoid_method::bench::{ModelBench, SceneModel};
 use geoid_method::progress::Progress;
@@ -35,6 +37,7 @@ struct ModelRun {
     lr: f64,
     guide_from: f64,
     grad_through_unet: bool,
+    align_gain: bool,
     seconds_unguided: f64,
     seconds_guided: f64,
     guided_views: usize,
@@ -47,6 +50,8 @@ struct Runner {
     images: Vec<InputImage>,
     opts: PredictorOptions,
     guidance: GuidanceConfig,
+    /// The unguided albedo of every scene view, kept when the guided pass aligns gains.
+    align_gain: Option<Vec<Map>>,
     noise_seed: u64,
     seconds_guided: f64,
     guided_views: usize,
@@ -88,6 +93,7 @@ impl Runner {
             images,
             opts,
             guidance: a.guide.config(kind, steps)?,
+            align_gain: a.guide.align_gain.then(Vec::new),
             noise_seed: a.noise_seed,
             seconds_guided: 0.0,
             guided_views: 0,
@@ -109,16 +115,33 @@ impl SceneModel for Runner {
                 progress.step(name)
             })?;
         progress.finish();
-        Ok(out.predictions.matched_to(&scene.views, &scene.dir)?)
+        let p = out.predictions.matched_to(&scene.views, &scene.dir)?;
+        if let Some(kept) = &mut self.align_gain {
+            *kept = p
+                .get(Modality::Albedo)
+                .context("--align-gain needs a predictor of albedo")?
+                .to_vec();
+        }
+        Ok(p)
     }
 
     fn guide(&mut self, c: &Consensus, idx: &[usize]) -> Result<Predictions> {
         let t = Instant::now();
         let mut noise = NoiseSource::Seeded(self.noise_seed);
         let images: Vec<InputImage> = idx.iter().map(|&i| self.images[i].clone()).collect();
-        let (out, _) =
+        let aligned = self.align_gain.as_ref().map(|albedo| {
+            let mut c = c.clone();
+            let views: Vec<&Map> = idx.iter().map(|&i| &albedo[i]).collect();
+            let gains = gain::align_targets(&mut c, &views);
+            (c, gains)
+        });
+        let c = aligned.as_ref().map_or(c, |(c, _)| c);
+        let (mut out, _) =
             self.model
                 .guide(&images, c, &self.opts, &self.guidance, &mut noise, |_| {})?;
+        if let Some((_, gains)) = &aligned {
+            gain::restore(&mut out.predictions, gains);
+        }
         self.seconds_guided += t.elapsed().as_secs_f64();
         self.guided_views += idx.len();
         Ok(out.predictions)
@@ -135,6 +158,7 @@ impl SceneModel for Runner {
             lr: self.guidance.lr,
             guide_from: self.guidance.guide_from,
             grad_through_unet: self.guidance.grad_through_unet,
+            align_gain: self.align_gain.is_some(),
             seconds_unguided,
             seconds_guided: self.seconds_guided,
             guided_views: self.guided_views,

@@ -1,5 +1,5 @@
-//! Phase 3's sampler settings from a run's: the paper's learning rate for the predictor unless
-//! one is given, refused when they would guide no step (the guided maps would be the unguided
+//! Phase 3's sampler settings from a run's: the predictor's learning rate and guided share of
+//! the steps unless they are given, refused when they would guide no step (the guided maps would be the unguided
 //! ones, reported as a 0 % change).
 
 use anyhow::{bail, Result};
@@ -16,8 +16,9 @@ pub trait Guidance {
 
 impl Guidance for GuideSettings {
     fn config(&self, kind: PredictorKind, steps: usize) -> Result<GuidanceConfig> {
-        if !(0.0..=1.0).contains(&self.guide_from) {
-            bail!("--guide-from {} must lie in [0, 1]", self.guide_from);
+        let guide_from = self.guide_from.unwrap_or(kind.default_guide_from());
+        if !(0.0..=1.0).contains(&guide_from) {
+            bail!("--guide-from {guide_from} must lie in [0, 1]");
         }
         let lr = self.lr.unwrap_or(kind.paper_lr());
         if !(lr.is_finite() && lr > 0.0) {
@@ -29,14 +30,13 @@ impl Guidance for GuideSettings {
                 Optimizer::Sgd => OptimizerKind::Sgd,
             },
             lr,
-            guide_from: self.guide_from,
+            guide_from,
             grad_through_unet: self.grad_through_unet,
         };
         if !(0..steps).any(|k| cfg.guided(k, steps)) {
             bail!(
-                "--steps {steps} with --guide-from {} guides no step (step k of N is guided when k >= guide-from x N); \
-                 take more steps or a smaller --guide-from",
-                self.guide_from
+                "--steps {steps} with --guide-from {guide_from} guides no step (step k of N is guided when k >= guide-from x N); \
+                 take more steps or a smaller --guide-from"
             );
         }
         Ok(cfg)

@@ -9,7 +9,9 @@
 use anyhow::{bail, Context, Result};
 use geoid_core::consensus::file as consensus_file;
 use geoid_core::geometry as geometry_file;
+use geoid_core::guidance::gain;
 use geoid_core::io::manifest::Fingerprint;
+use geoid_core::predictions::Modality;
 use geoid_models::predict::{list_images, InputImage, PredictOutput};
 
 use crate::geometry::{self, Vggt};
@@ -18,7 +20,7 @@ use crate::predictor::{images_fingerprint, Loaded, Model};
 use geoid_method::config::RunConfig;
 use geoid_method::consensus;
 use geoid_method::evaluation::{self, RunSettings};
-use geoid_method::inputs::check_output;
+use geoid_method::inputs::{check_output, read_predictions};
 use geoid_method::lock::lock_output;
 use geoid_method::outcome::RunOutcome;
 use geoid_method::pass::{Pass, ViewMaps};
@@ -155,12 +157,17 @@ pub fn run(cfg: &RunConfig, progress: &mut dyn Progress) -> Result<RunOutcome> {
 
     if role(Stage::Guided) != Role::Skip {
         let consensus_path = cfg.out.join("consensus.safetensors");
-        let guided_key = Fingerprint::new()
+        let mut guided_key = Fingerprint::new();
+        guided_key
             .str(&consensus_key)
             .str(&fp_images.hex())
             .str(&fp_model.hex())
-            .str(&format!("{guidance:?}"))
-            .hex();
+            .str(&format!("{guidance:?}"));
+        // Only when on, so that the runs made before the option keep their key.
+        if cfg.guide.align_gain {
+            guided_key.str("align-gain");
+        }
+        let guided_key = guided_key.hex();
         let shard = pass(Stage::Guided, &guided_key).run(&mut resume, |idx| {
             let c = consensus_file::read(&consensus_path)?;
             let mut keep = idx
@@ -173,15 +180,31 @@ pub fn run(cfg: &RunConfig, progress: &mut dyn Progress) -> Result<RunOutcome> {
                 })
                 .collect::<Result<Vec<_>>>()?;
             keep.sort_unstable();
-            let c = restrict_consensus(c, &keep);
+            let mut c = restrict_consensus(c, &keep);
+            let gains = if cfg.guide.align_gain {
+                let dir = cfg.out.join("unguided");
+                let unguided = read_predictions(&dir)?.matched_to(&c.views, &dir)?;
+                let albedo = unguided
+                    .get(Modality::Albedo)
+                    .context("--align-gain needs a predictor of albedo")?;
+                Some(gain::align_targets(
+                    &mut c,
+                    &albedo.iter().collect::<Vec<_>>(),
+                ))
+            } else {
+                None
+            };
             ensure_loaded(&mut loaded)?;
             let l = loaded.as_mut().context("the model is loaded")?;
             progress.start("guided pass", Some(keep.len()));
-            let (p, _) = l
+            let (mut p, _) = l
                 .model
                 .guide(&images, &c, &opts, &guidance, &mut l.noise, |v| {
                     progress.step(&format!("guided pass ({})", v.name))
                 })?;
+            if let Some(g) = &gains {
+                gain::restore(&mut p.predictions, g);
+            }
             progress.finish();
             Ok(view_maps(p))
         })?;
@@ -201,6 +224,7 @@ pub fn run(cfg: &RunConfig, progress: &mut dyn Progress) -> Result<RunOutcome> {
         lr: guidance.lr,
         guide_from: guidance.guide_from,
         grad_through_unet: guidance.grad_through_unet,
+        align_gain: cfg.guide.align_gain,
         seed: m.seed,
     };
     outcome.summary = Some(evaluation::run(

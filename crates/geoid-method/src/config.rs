@@ -5,7 +5,6 @@
 use std::path::PathBuf;
 
 use geoid_core::consensus::ConsensusConfig;
-use geoid_core::guidance::GUIDE_FROM;
 use geoid_core::predictors::PredictorKind;
 use serde::{Deserialize, Serialize};
 
@@ -184,10 +183,13 @@ pub struct GuideSettings {
     pub optimizer: Optimizer,
     /// Learning rate; `None`: the paper's for the predictor.
     pub lr: Option<f64>,
-    /// Share of the steps left unguided at the start.
-    pub guide_from: f64,
+    /// Share of the steps left unguided at the start; `None`: the predictor's default.
+    pub guide_from: Option<f64>,
     /// Backpropagate through the UNet, or treat its output as a constant.
     pub grad_through_unet: bool,
+    /// Align each view's albedo to the consensus by one gain per channel around the guided
+    /// pass ([`geoid_core::guidance::gain`]; beyond the paper, off by default).
+    pub align_gain: bool,
 }
 
 impl Default for GuideSettings {
@@ -195,8 +197,9 @@ impl Default for GuideSettings {
         Self {
             optimizer: Optimizer::Adam,
             lr: None,
-            guide_from: GUIDE_FROM,
+            guide_from: None,
             grad_through_unet: true,
+            align_gain: false,
         }
     }
 }

@@ -37,6 +37,9 @@ pub struct RunSettings {
     pub guide_from: f64,
     /// Whether the gradient goes through the UNet.
     pub grad_through_unet: bool,
+    /// Whether each view's albedo was aligned to the consensus by a gain around the guided
+    /// pass.
+    pub align_gain: bool,
     /// Seed of the initial noise.
     pub seed: u64,
 }
@@ -146,13 +149,14 @@ pub fn run(
 fn report_settings(summary: &Summary) -> String {
     let s = &summary.settings;
     format!(
-        "{} views, {} steps at {} px, {} lr {}, guidance from {} of the steps, {} voxels ({} held out, {} scored)",
+        "{} views, {} steps at {} px, {} lr {}, guidance from {} of the steps{}, {} voxels ({} held out, {} scored)",
         s.views.len(),
         s.steps,
         s.processing_resolution,
         s.optimizer,
         s.lr,
         s.guide_from,
+        if s.align_gain { ", albedo gain aligned" } else { "" },
         summary.voxels,
         summary.heldout_voxels,
         summary.voxels_scored

@@ -100,7 +100,7 @@ impl ConsistencyBench {
             }),
             simulated: self.simulated.config(),
             perturbation: self.perturb.config(),
-            consensus: self.settings.config(),
+            consensus: self.settings.config_for(self.model.map(|m| m.kind())),
         }
     }
 }

@@ -75,6 +75,7 @@ pub fn run(a: Args) -> Result<()> {
         let mut cfg = RunConfig::new(a.scene.join("images"), &out);
         cfg.geometry = Some(geo_path.clone());
         cfg.model.model = PredictorKind::Pixel;
+        cfg.consensus.estimator = PredictorKind::Pixel.default_estimator();
         cfg.model.device.clone_from(&a.device);
         cfg.views = Some(v);
         let outcome = geoid_method_models::run::run(&cfg, &mut Bars::default())?;

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{bail, Result};
 use geoid_cli::commands::options::model::ModelArgs;
 use geoid_cli::commands::options::subset::ViewSubsetArgs;
 use geoid_cli::commands::options::GuideArgs;
@@ -77,7 +77,14 @@ pub fn run(a: Args) -> Result<()> {
     let m = ModelSettings::from(&a.model);
     let subset = ViewSubset::from(&a.subset);
     let (steps, resolution) = m.paper_steps_and_resolution();
-    let cfg = GuideSettings::from(&a.guide).config(m.kind(), steps)?;
+    let settings = GuideSettings::from(&a.guide);
+    if settings.align_gain {
+        bail!(
+            "--align-gain needs each view's unguided albedo, which `geoid guide` is not given: \
+             run the whole method with `geoid run --align-gain` (it keeps the unguided pass in OUT/unguided/)"
+        );
+    }
+    let cfg = settings.config(m.kind(), steps)?;
     let png = m.png()?;
     let opts = m.options(true, 1, 1)?;
     let consensus = consensus_file::read(&a.consensus)?;

@@ -15,7 +15,7 @@ use geoid_cli::commands::options::subset::ViewSubsetArgs;
 use geoid_cli::commands::options::vggt::VggtArgs;
 use geoid_cli::commands::options::GuideArgs;
 use geoid_cli::progress::Bars;
-use geoid_method::config::{RunConfig, VGGT_1B};
+use geoid_method::config::{ModelSettings, RunConfig, VGGT_1B};
 use geoid_method::stage::Stage;
 
 /// Writes OUT/geometry.safetensors (the views used), OUT/unguided/ and OUT/guided/ (per-view
@@ -97,11 +97,12 @@ impl From<StageArg> for Stage {
 
 impl From<Args> for RunConfig {
     fn from(a: Args) -> Self {
+        let model: ModelSettings = (&a.model).into();
         RunConfig {
             vggt: a.vggt.settings(&a.vggt_weights),
-            model: (&a.model).into(),
+            model: model.clone(),
             guide: (&a.guide).into(),
-            consensus: a.consensus.config(),
+            consensus: a.consensus.config_for(Some(model.model)),
             subset: (&a.subset).into(),
             only: a.only.map(Stage::from),
             images: a.images,

@@ -3,6 +3,7 @@
 use geoid_core::consensus::confidence::ConfMode;
 use geoid_core::consensus::targets::TargetForm;
 use geoid_core::consensus::{self, ConsensusConfig, Estimator};
+use geoid_core::predictors::PredictorKind;
 
 /// The settings of phase 2, shared by every command that runs it.
 #[derive(clap::Args, Clone)]
@@ -49,14 +50,23 @@ pub struct Settings {
     #[arg(long, default_value = "pixel", value_name = "FORM")]
     pub targets: TargetForm,
     /// Voxel estimator: `median` (eq. 1: weighted median, 1.4826 x MAD) or `mean` (weighted
-    /// mean and std, the paper's ablation). `--outlier-k inf` turns outlier rejection off.
-    #[arg(long, default_value = "median", value_name = "EST")]
-    pub estimator: Estimator,
+    /// mean and std, the paper's ablation). Default: the predictor's - the paper's median, the
+    /// mean for the pixel model (chosen on the validation scenes); median with no predictor.
+    /// `--outlier-k inf` turns outlier rejection off.
+    #[arg(long, value_name = "EST")]
+    pub estimator: Option<Estimator>,
 }
 
 impl Settings {
-    /// The core configuration.
+    /// The core configuration of a consensus made without a predictor (the paper's estimator
+    /// unless one is asked for).
     pub fn config(&self) -> ConsensusConfig {
+        self.config_for(None)
+    }
+
+    /// The core configuration of a run with predictor `kind`: its estimator unless one is
+    /// asked for.
+    pub fn config_for(&self, kind: Option<PredictorKind>) -> ConsensusConfig {
         ConsensusConfig {
             conf_mode: self.conf_mode,
             tau_c: self.tau_c,
@@ -70,7 +80,47 @@ impl Settings {
             sigma_floor: self.sigma_floor,
             nn_samples: self.nn_samples,
             targets: self.targets,
-            estimator: self.estimator,
+            estimator: self
+                .estimator
+                .or(kind.map(PredictorKind::default_estimator))
+                .unwrap_or_default(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        settings: Settings,
+    }
+
+    fn estimator(args: &[&str], kind: Option<PredictorKind>) -> Estimator {
+        let cli = Cli::try_parse_from(std::iter::once("geoid").chain(args.iter().copied()))
+            .expect("the options parse");
+        cli.settings.config_for(kind).estimator
+    }
+
+    #[test]
+    fn the_estimator_is_the_predictors_unless_asked_for() {
+        assert_eq!(estimator(&[], None), Estimator::Median);
+        assert_eq!(
+            estimator(&[], Some(PredictorKind::Marigold)),
+            Estimator::Median
+        );
+        assert_eq!(estimator(&[], Some(PredictorKind::RgbX)), Estimator::Median);
+        assert_eq!(estimator(&[], Some(PredictorKind::Pixel)), Estimator::Mean);
+        assert_eq!(
+            estimator(&["--estimator", "median"], Some(PredictorKind::Pixel)),
+            Estimator::Median
+        );
+        assert_eq!(
+            estimator(&["--estimator", "mean"], Some(PredictorKind::Marigold)),
+            Estimator::Mean
+        );
     }
 }

@@ -66,15 +66,22 @@ pub struct GuideArgs {
     /// The latent update.
     #[arg(long, value_enum, default_value = "adam")]
     pub optimizer: Optimizer,
-    /// Learning rate (default: the paper's, 50 for Marigold and 10 for RGB<->X).
+    /// Learning rate (default: the paper's, 50 for Marigold and 10 for RGB<->X; 0.01 for the
+    /// pixel model, chosen on the validation scenes).
     #[arg(long)]
     pub lr: Option<f64>,
-    /// Share of the steps left unguided at the start (paper: guidance on the last 80 %).
-    #[arg(long, default_value_t = GuideSettings::default().guide_from)]
-    pub guide_from: f64,
+    /// Share of the steps left unguided at the start (default: the paper's 0.2, guidance on the
+    /// last 80 %; the pixel model's own choice for it).
+    #[arg(long)]
+    pub guide_from: Option<f64>,
     /// Backpropagate through the UNet (true) or treat its output as a constant (false).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub grad_through_unet: bool,
+    /// Beyond the paper: align each view's albedo to the consensus by one gain per channel (the
+    /// weighted median ratio over its targets) before guiding it, so guidance fixes only local
+    /// disagreement, and apply the gain to the guided albedo (needs the unguided pass).
+    #[arg(long)]
+    pub align_gain: bool,
 }
 
 impl From<&GuideArgs> for GuideSettings {
@@ -87,6 +94,7 @@ impl From<&GuideArgs> for GuideSettings {
             lr: a.lr,
             guide_from: a.guide_from,
             grad_through_unet: a.grad_through_unet,
+            align_gain: a.align_gain,
         }
     }
 }
