@@ -212,31 +212,35 @@ fn demo_and_bench_run_the_embedded_model_on_a_scene() {
         assert!(out.join(f).is_file(), "{f} missing");
     }
 
-    let bench = dir.path().join("bench");
-    ok(&[
-        "-q",
-        "bench",
-        "consistency",
-        "--scene",
-        scene.to_str().unwrap(),
-        "--model",
-        "pixel",
-        "--views",
-        "2",
-        "--subsets",
-        "1",
-        "--steps",
-        "2",
-        "--resolution",
-        "48",
-        "--device",
-        "cpu",
-        "--out",
-        bench.to_str().unwrap(),
-    ]);
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(bench.join("consistency.json")).unwrap())
-            .unwrap();
+    // Two views, one subset, 2 steps at 48 px; `extra` before --out.
+    let bench = |name: &str, extra: &[&str]| -> serde_json::Value {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "-q",
+            "bench",
+            "consistency",
+            "--scene",
+            scene.to_str().unwrap(),
+            "--model",
+            "pixel",
+            "--views",
+            "2",
+            "--subsets",
+            "1",
+            "--steps",
+            "2",
+            "--resolution",
+            "48",
+            "--device",
+            "cpu",
+        ];
+        args.extend_from_slice(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        ok(&args);
+        serde_json::from_str(&std::fs::read_to_string(out.join("consistency.json")).unwrap())
+            .unwrap()
+    };
+    let report = bench("bench", &[]);
     assert_eq!(report["model"]["steps"], 2);
     assert_eq!(report["model"]["guided_views"], 4); // 2 views x (true, perturbed)
     let rows = report["rows"].as_array().unwrap();
@@ -247,32 +251,7 @@ fn demo_and_bench_run_the_embedded_model_on_a_scene() {
     }
 
     // --align-gain guides the same views to other albedo targets.
-    let aligned = dir.path().join("bench-aligned");
-    ok(&[
-        "-q",
-        "bench",
-        "consistency",
-        "--scene",
-        scene.to_str().unwrap(),
-        "--model",
-        "pixel",
-        "--views",
-        "2",
-        "--subsets",
-        "1",
-        "--steps",
-        "2",
-        "--resolution",
-        "48",
-        "--device",
-        "cpu",
-        "--align-gain",
-        "--out",
-        aligned.to_str().unwrap(),
-    ]);
-    let with: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(aligned.join("consistency.json")).unwrap())
-            .unwrap();
+    let with = bench("bench-aligned", &["--align-gain"]);
     assert_eq!(with["model"]["align_gain"], true);
     assert_eq!(report["model"]["align_gain"], false);
     let albedo = |r: &serde_json::Value| r["rows"][0]["guided_mad"]["mean"].as_f64().unwrap();

@@ -195,6 +195,17 @@ mod tests {
         assert_eq!(paper(PredictorKind::Marigold), (10, 50.0, 512));
         assert_eq!(paper(PredictorKind::RgbX), (50, 10.0, 512));
         assert_eq!(PredictorKind::Pixel.hub_id(), None);
+        // The pixel model's own, chosen on the validation scenes (docs/bench/pixel/tuning.md).
+        assert_eq!(paper(PredictorKind::Pixel), (10, 0.01, 96));
+        for k in PredictorKind::ALL {
+            assert_eq!(k.default_guide_from(), 0.2, "{k:?}");
+        }
+        assert_eq!(
+            PredictorKind::Marigold.default_estimator(),
+            Estimator::Median
+        );
+        assert_eq!(PredictorKind::RgbX.default_estimator(), Estimator::Median);
+        assert_eq!(PredictorKind::Pixel.default_estimator(), Estimator::Mean);
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Phase 3's sampler settings from a run's: the predictor's learning rate and guided share of
-//! the steps unless they are given, refused when they would guide no step (the guided maps would be the unguided
-//! ones, reported as a 0 % change).
+//! the steps unless they are given, refused when they would guide no step (the guided maps
+//! would be the unguided ones, reported as a 0 % change).
 
 use anyhow::{bail, Result};
 use geoid_models::guidance::{GuidanceConfig, OptimizerKind};

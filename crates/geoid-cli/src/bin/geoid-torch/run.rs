@@ -98,11 +98,12 @@ impl From<StageArg> for Stage {
 impl From<Args> for RunConfig {
     fn from(a: Args) -> Self {
         let model: ModelSettings = (&a.model).into();
+        let consensus = a.consensus.config_for(Some(model.model));
         RunConfig {
             vggt: a.vggt.settings(&a.vggt_weights),
-            model: model.clone(),
+            model,
             guide: (&a.guide).into(),
-            consensus: a.consensus.config_for(Some(model.model)),
+            consensus,
             subset: (&a.subset).into(),
             only: a.only.map(Stage::from),
             images: a.images,
