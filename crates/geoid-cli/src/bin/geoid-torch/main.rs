@@ -21,9 +21,11 @@ use geoid_cli::commands::bench_consistency;
 
 /// mimalloc keeps freed memory for reuse: phase 2 allocates and frees hundreds of megabytes in
 /// large blocks, which the system allocator maps fresh each time (a page fault per 4 KiB).
-/// Built without its transparent-huge-page advice (`no_thp`): on the 2-core VM every fault on
-/// an advised region zeroed a whole 2 MiB page, and regions purged and reused were zeroed again,
-/// which cost a fifth of phase 2's CPU time.
+/// With its transparent-huge-page advice (2 MiB pages: a fault and a TLB entry per 2 MiB; the
+/// mimalloc 3 the crate builds purges freed memory only after a second): on the 2-core AMD VM,
+/// phase 2 at 128 views takes 18.1 s instead of 21.7 (peak 2.59 GB instead of 2.42), at 16 views
+/// 0.975 s instead of 1.010, the output byte for byte the same (docs/bench/consensus.md). An
+/// earlier mimalloc on the Xeon VM lost a fifth of phase 2's CPU time to the advice.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
