@@ -41,6 +41,7 @@ fn config(steps: usize) -> TrainConfig {
         batch: 4,
         crop: 16,
         lr: 5e-3,
+        first_step_share: 0.0,
         warmup: 5,
         ema_decay: 0.9,
         clip_norm: 1.0,

@@ -35,6 +35,10 @@ pub struct TrainConfig {
     pub crop: i64,
     /// Peak learning rate.
     pub lr: f64,
+    /// Share of each batch trained at the schedule's last timestep (999, where x_t is pure
+    /// noise and v = -x0): the photo-to-materials regression that the sampler's first step
+    /// makes and every later step refines. The rest of the batch draws uniform timesteps.
+    pub first_step_share: f64,
     /// Steps of linear warm-up.
     pub warmup: usize,
     /// Decay of the weights' moving average.
@@ -133,6 +137,17 @@ fn validation_loss(unet: &UNet2DConditionModel, split: &Split, alphas: &Tensor) 
         }
         Some(total / 8.0)
     })
+}
+
+/// The batch's timesteps: the first `share` of it (rounded) at the last timestep, the others
+/// uniform over the schedule.
+fn timesteps(b: i64, share: f64, device: Device) -> Tensor {
+    let t = Tensor::randint(1000, [b], (Kind::Int64, device));
+    let last = ((share.clamp(0.0, 1.0) * b as f64).round() as i64).min(b);
+    if last > 0 {
+        let _ = t.narrow(0, 0, last).fill_(999);
+    }
+    t
 }
 
 /// A batch: random views, one random crop for the batch, a random horizontal flip.
@@ -291,7 +306,7 @@ pub fn train(
         let lr = cfg.lr * (step as f64 / cfg.warmup.max(1) as f64).min(1.0);
         opt.set_lr(lr);
         let (image, x0, mask) = batch(&data.train, cfg.batch, cfg.crop);
-        let t = Tensor::randint(1000, [cfg.batch], (Kind::Int64, device));
+        let t = timesteps(cfg.batch, cfg.first_step_share, device);
         let noise = x0.randn_like();
         let (x_t, v) = noised(&x0, &t, &alphas, &noise);
         let pred = forward(&unet, &image, &x_t, &t);
@@ -350,4 +365,25 @@ pub fn train(
         seconds: start.elapsed().as_secs_f64(),
         log,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_first_step_share_puts_that_part_of_the_batch_at_the_last_timestep() {
+        tch::manual_seed(7);
+        let t = Vec::<i64>::try_from(timesteps(12, 0.25, Device::Cpu)).unwrap();
+        assert_eq!(&t[..3], &[999, 999, 999]);
+        assert!(t[3..].iter().all(|&x| (0..1000).contains(&x)));
+        assert!(t[3..].iter().any(|&x| x != 999));
+        // 0.3 of 5 rounds to 2; shares outside [0, 1] are clamped.
+        let t = Vec::<i64>::try_from(timesteps(5, 0.3, Device::Cpu)).unwrap();
+        assert_eq!(t.iter().take_while(|&&x| x == 999).count(), 2);
+        let t = Vec::<i64>::try_from(timesteps(4, 1.5, Device::Cpu)).unwrap();
+        assert_eq!(t, vec![999; 4]);
+        let u = Vec::<i64>::try_from(timesteps(64, 0.0, Device::Cpu)).unwrap();
+        assert!(u.iter().filter(|&&x| x == 999).count() < 4);
+    }
 }

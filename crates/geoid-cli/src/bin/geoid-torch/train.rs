@@ -35,6 +35,11 @@ pub struct Args {
     /// Peak learning rate (Adam).
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
+    /// Share of each batch trained at the last timestep (pure noise in, x0 out: the
+    /// photo-to-materials regression of the sampler's first step) instead of a uniform one;
+    /// 0 is Marigold's uniform timesteps.
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
+    pub first_step_share: f64,
     /// Steps of linear learning-rate warm-up.
     #[arg(long, default_value_t = 100)]
     pub warmup: usize,
@@ -61,6 +66,13 @@ pub struct Args {
     pub default_resolution: i64,
 }
 
+fn share(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!("{s} is not a share between 0 and 1")),
+    }
+}
+
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
     check_output(&a.out, &[&a.data])?;
@@ -83,6 +95,7 @@ pub fn run(a: Args) -> Result<()> {
         batch: a.batch,
         crop: a.crop,
         lr: a.lr,
+        first_step_share: a.first_step_share,
         warmup: a.warmup,
         ema_decay: a.ema_decay,
         clip_norm: 1.0,
