@@ -23,7 +23,7 @@ use geoid_cli::commands::bench_consistency;
 /// large blocks, which the system allocator maps fresh each time (a page fault per 4 KiB).
 /// With its transparent-huge-page advice (2 MiB pages: a fault and a TLB entry per 2 MiB; the
 /// mimalloc 3 the crate builds purges freed memory only after a second): on the 2-core AMD VM,
-/// phase 2 at 128 views takes 18.1 s instead of 21.7 (peak 2.59 GB instead of 2.42), at 16 views
+/// phase 2 at 128 views takes 17.5 s instead of 21.8 (peak 2.60 GB instead of 2.42), at 16 views
 /// 0.975 s instead of 1.010, the output byte for byte the same (docs/bench/consensus.md). An
 /// earlier mimalloc on the Xeon VM lost a fifth of phase 2's CPU time to the advice.
 #[global_allocator]
