@@ -8,6 +8,7 @@
 //! model. `geoid-torch` (feature `models`, on by default) holds every command and links
 //! libtorch. Users only ever type `geoid`.
 
+pub mod allocator;
 pub mod cli;
 pub mod commands;
 pub mod engine_free;

@@ -5,16 +5,12 @@
 
 use std::process::ExitCode;
 
-/// mimalloc keeps freed memory for reuse: phase 2 allocates and frees hundreds of megabytes in
-/// large blocks, which the system allocator maps fresh each time (a page fault per 4 KiB).
-/// With its transparent-huge-page advice (2 MiB pages: a fault and a TLB entry per 2 MiB; the
-/// mimalloc 3 the crate builds purges freed memory only after a second): on the 2-core AMD VM,
-/// phase 2 at 128 views takes 17.5 s instead of 21.8 (peak 2.60 GB instead of 2.42), at 16 views
-/// 0.975 s instead of 1.010, the output byte for byte the same (docs/bench/consensus.md). An
-/// earlier mimalloc on the Xeon VM lost a fifth of phase 2's CPU time to the advice.
+/// mimalloc, with its transparent-huge-page advice and without purging: see
+/// [`geoid_cli::allocator`].
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> ExitCode {
+    geoid_cli::allocator::keep_freed_memory();
     ExitCode::from(geoid_cli::engine_free::main(std::env::args_os().collect()))
 }
