@@ -257,4 +257,13 @@ fn demo_and_bench_run_the_embedded_model_on_a_scene() {
     let albedo = |r: &serde_json::Value| r["rows"][0]["guided_mad"]["mean"].as_f64().unwrap();
     assert_eq!(with["rows"][0]["modality"], "albedo");
     assert_ne!(albedo(&with), albedo(&report));
+
+    // --ensemble 3: both passes take the median of three samples per view, so the unguided
+    // maps and with them the consensus differ.
+    let ens = bench("bench-ensemble", &["--ensemble", "3"]);
+    assert_eq!(ens["model"]["ensemble"], 3);
+    assert_eq!(report["model"]["ensemble"], 1);
+    let unguided = |r: &serde_json::Value| r["rows"][0]["input_mad"]["mean"].as_f64().unwrap();
+    assert_ne!(unguided(&ens), unguided(&report));
+    assert_ne!(albedo(&ens), albedo(&report));
 }

@@ -33,6 +33,7 @@ struct ModelRun {
     steps: usize,
     resolution: i64,
     noise_seed: u64,
+    ensemble: usize,
     optimizer: String,
     lr: f64,
     guide_from: f64,
@@ -80,7 +81,7 @@ impl Runner {
         let opts = PredictorOptions {
             steps: Some(steps),
             resolution: Some(a.resolution.unwrap_or(kind.paper_resolution())),
-            ensemble: 1,
+            ensemble: a.ensemble,
             batch_size: 1,
             aovs: Vec::new(),
         };
@@ -154,6 +155,7 @@ impl SceneModel for Runner {
             steps: self.opts.steps.unwrap_or_default(),
             resolution: self.opts.resolution.unwrap_or_default(),
             noise_seed: self.noise_seed,
+            ensemble: self.opts.ensemble,
             optimizer: format!("{:?}", self.guidance.optimizer),
             lr: self.guidance.lr,
             guide_from: self.guidance.guide_from,

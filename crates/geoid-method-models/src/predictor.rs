@@ -191,6 +191,10 @@ impl Model for ModelSettings {
                 "{steps} {resolution} {} {:?} {} {:?}",
                 self.seed, self.noise, self.precision, opts.aovs
             ));
+        // Only where it is not 1, so that runs from before the option keep their stages.
+        if opts.ensemble > 1 {
+            fp.str(&format!("ensemble {}", opts.ensemble));
+        }
         if let Some(n) = &self.noise {
             fp.path(n)?;
         }

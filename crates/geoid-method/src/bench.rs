@@ -61,6 +61,8 @@ pub struct ModelBench {
     pub resolution: Option<i64>,
     /// Seed of the per-view noise of both passes.
     pub noise_seed: u64,
+    /// Samples per view in both passes, combined by the per-pixel median.
+    pub ensemble: usize,
     /// cpu, cuda, cuda:N or auto.
     pub device: String,
     /// The guided pass.

@@ -144,6 +144,9 @@ pub struct ModelSettings {
     pub precision: String,
     /// PNG depth of the viewable copies (8 or 16; 0 writes EXR only).
     pub png_bits: u8,
+    /// Samples per view, combined by the per-pixel median (Marigold and the pixel model), in
+    /// the unguided and the guided pass alike.
+    pub ensemble: usize,
 }
 
 impl Default for ModelSettings {
@@ -160,6 +163,7 @@ impl Default for ModelSettings {
             device: "auto".into(),
             precision: "f32".into(),
             png_bits: 16,
+            ensemble: 1,
         }
     }
 }

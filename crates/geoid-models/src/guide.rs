@@ -131,6 +131,7 @@ pub fn guide(
     mut progress: impl FnMut(&GuidedView),
 ) -> Result<(PredictOutput, Vec<GuidedView>)> {
     let run = Run::new(model, opts)?;
+    let members = opts.ensemble.max(1);
     let mut views = Vec::new();
     let mut maps = AovMaps::default();
     let mut logs = Vec::new();
@@ -142,19 +143,30 @@ pub fn guide(
         let all = view_targets(consensus, vi, prepared.grid.resized, device)?;
         let shape = noise_shape(model, prepared.grid.latent);
         let drawn = [noise
-            .draw(&img.name, model.noise_draws(1), &shape)?
+            .draw(&img.name, model.noise_draws(members), &shape)?
             .to_device(device)];
+        // Every member is guided by the view's targets, beside its own copy of the photo.
+        let condition = match members {
+            1 => prepared.condition.shallow_clone(),
+            e => prepared
+                .condition
+                .repeat_interleave_self_int(e as i64, 0, None),
+        };
         let mut passes = Vec::new();
         for pass in &run.passes {
             // In the model's precision, as the unguided pass has it.
             let x_t = pass.start(&drawn).to_kind(model.precision());
             let latent = match pass.guided_by() {
                 Some(modalities) => {
-                    let targets = vec![modalities
-                        .iter()
-                        .map(|m| all[m.index()].shallow_clone())
-                        .collect()];
-                    let guided = Guided::new(model, &prepared.condition, pass);
+                    let targets: Vec<Vec<_>> = (0..members)
+                        .map(|_| {
+                            modalities
+                                .iter()
+                                .map(|m| all[m.index()].shallow_clone())
+                                .collect()
+                        })
+                        .collect();
+                    let guided = Guided::new(model, &condition, pass);
                     let (latent, log) =
                         guided_sample(&guided, &run.scheduler, &x_t, &targets, cfg)?;
                     passes.push(GuidedPass {
@@ -167,8 +179,9 @@ pub fn guide(
                     tch::no_grad(|| model.sample(&prepared, &x_t, pass, &run.scheduler, run.batch))?
                 }
             };
-            let per_view =
-                tch::no_grad(|| model.maps(&latent, pass, &prepared, 1, (s[2], s[3]), run.batch))?;
+            let per_view = tch::no_grad(|| {
+                model.maps(&latent, pass, &prepared, members, (s[2], s[3]), run.batch)
+            })?;
             maps.push_views(pass, per_view);
         }
         views.push(whole_image_grid(&img.name, &image));

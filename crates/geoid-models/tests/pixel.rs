@@ -6,7 +6,7 @@ use geoid_models::guidance::{guided_sample, GuidanceConfig, ViewTargets};
 use geoid_models::pipelines::pixel::{
     embedded_root, linear_maps, PixelIid, DEFAULT_RESOLUTION, DEFAULT_STEPS,
 };
-use geoid_models::predictor::{Guided, Pass};
+use geoid_models::predictor::{Guided, IntrinsicModel, Pass};
 use geoid_models::training::dataset::{Dataset, Split};
 use geoid_models::training::{train, TrainConfig};
 use tch::{Device, Kind, Tensor};
@@ -170,4 +170,102 @@ fn the_embedded_model_unpacks_and_loads() {
         (model.default_steps, model.default_resolution),
         (DEFAULT_STEPS, DEFAULT_RESOLUTION)
     );
+}
+
+#[test]
+fn an_ensemble_is_the_per_pixel_median_of_its_members_and_each_member_is_guided_alone() {
+    let _torch = torch_alone();
+    tch::set_num_threads(1);
+    tch::manual_seed(7);
+    let model = PixelIid::load(&embedded_root().unwrap(), Device::Cpu, Precision::F32).unwrap();
+    let pass = Pass::joint();
+    // 16 x 12 at resolution 16: processed as it is (no resize, no padding), so the maps are
+    // the processing grid's and the median of members' maps is exactly a member's value (a
+    // resize would interpolate between the medians of neighbouring pixels).
+    let photo = Tensor::rand([1, 3, 12, 16], (Kind::Float, Device::Cpu));
+    let prepared = IntrinsicModel::prepare(&model, &photo, 16, 1).unwrap();
+    assert_eq!(
+        (prepared.grid.resized, prepared.grid.latent),
+        ((12, 16), (12, 16))
+    );
+    let (h, w) = prepared.grid.latent;
+    let scheduler = IntrinsicModel::scheduler(&model, 3).unwrap();
+    let noise = Tensor::randn([3, 5, h, w], (Kind::Float, Device::Cpu));
+    let maps = |x: &Tensor, members: usize| -> Vec<Vec<f32>> {
+        let m = model
+            .maps(x, &pass, &prepared, members, (12, 16), 1)
+            .unwrap();
+        assert_eq!(m.len(), 1, "one view");
+        m[0].iter().map(|m| m.data.to_vec()).collect()
+    };
+    let sample = |start: &Tensor| -> Tensor {
+        tch::no_grad(|| IntrinsicModel::sample(&model, &prepared, start, &pass, &scheduler, 1))
+            .unwrap()
+    };
+    let ensemble = maps(&sample(&noise), 3);
+    let alone: Vec<Vec<Vec<f32>>> = (0..3)
+        .map(|k| maps(&sample(&noise.narrow(0, k, 1)), 1))
+        .collect();
+    // The batch of three through the UNet and each member alone differ only in the order of
+    // f32 sums inside the kernels (a relative 1e-7 per operation, a few 1e-6 through the
+    // three steps); the median picks one member's value, so it moves by as much. 1e-4 on maps
+    // in [0, 1] is far above that and far below a wrong pick (members differ by ~0.1).
+    // Measured: 1.0e-6 here and 3.3e-6 for the guided pair below, under the default and the
+    // AVX2 kernels.
+    let (mut spread, mut worst) = (0f32, 0f32);
+    for (map, ens) in ensemble.iter().enumerate() {
+        for (px, &e) in ens.iter().enumerate() {
+            let mut v = [alone[0][map][px], alone[1][map][px], alone[2][map][px]];
+            v.sort_by(f32::total_cmp);
+            assert!(
+                (e - v[1]).abs() < 1e-4,
+                "map {map} pixel {px}: {e} vs {v:?}"
+            );
+            spread = spread.max(v[2] - v[0]);
+            worst = worst.max((e - v[1]).abs());
+        }
+    }
+    eprintln!("ensemble vs the median of the members alone: max abs difference {worst:e}");
+    assert!(
+        spread > 0.05,
+        "the members differ ({spread}), so the median is tested"
+    );
+
+    // Guided as a batch of two members, each by the same targets: the first member's result
+    // is its result guided alone (the loss is a sum over members and Adam moves each
+    // coordinate by its own gradient), within the same rounding bound.
+    let pixels: Vec<[f32; 2]> = (0..12)
+        .flat_map(|v| (0..16).map(move |u| [u as f32, v as f32]))
+        .collect();
+    let t = pixels.len();
+    let view = || {
+        vec![
+            ViewTargets::new(&pixels, &vec![0.6f32; 3 * t], &vec![1.0; t], Device::Cpu).unwrap(),
+            ViewTargets::new(&pixels, &vec![0.2f32; t], &vec![1.0; t], Device::Cpu).unwrap(),
+            ViewTargets::new(&pixels, &vec![0.9f32; t], &vec![1.0; t], Device::Cpu).unwrap(),
+        ]
+    };
+    let cfg = GuidanceConfig::paper(0.3);
+    let two = prepared.condition.repeat_interleave_self_int(2, 0, None);
+    let (both, _) = guided_sample(
+        &Guided::new(&model, &two, &pass),
+        &scheduler,
+        &noise.narrow(0, 0, 2),
+        &[view(), view()],
+        &cfg,
+    )
+    .unwrap();
+    let (first, _) = guided_sample(
+        &Guided::new(&model, &prepared.condition, &pass),
+        &scheduler,
+        &noise.narrow(0, 0, 1),
+        &[view()],
+        &cfg,
+    )
+    .unwrap();
+    let diff = f64::try_from((both.get(0) - first.get(0)).abs().max()).unwrap();
+    eprintln!("member 0 guided in a pair vs alone: max abs difference {diff:e}");
+    assert!(diff < 1e-4, "member 0 guided in a pair vs alone: {diff}");
+    let moved = f64::try_from((both.get(0) - both.get(1)).abs().max()).unwrap();
+    assert!(moved > 0.05, "the two members differ ({moved})");
 }

@@ -58,6 +58,10 @@ pub struct ConsistencyBench {
     /// Seed of the per-view noise of both passes.
     #[arg(long, default_value_t = 0)]
     pub noise_seed: u64,
+    /// Samples per view in both passes, combined by the per-pixel median (Marigold and the
+    /// pixel model).
+    #[arg(long, value_name = "E", default_value_t = 1, requires = "model", value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]
+    pub ensemble: usize,
     /// cpu, cuda, cuda:N or auto.
     #[arg(long, default_value = "auto")]
     pub device: String,
@@ -95,6 +99,7 @@ impl ConsistencyBench {
                 steps: self.steps,
                 resolution: self.resolution,
                 noise_seed: self.noise_seed,
+                ensemble: self.ensemble,
                 device: self.device.clone(),
                 guide: GuideSettings::from(&self.guide),
             }),

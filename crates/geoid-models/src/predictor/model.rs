@@ -23,7 +23,7 @@ pub struct PredictorOptions {
     pub steps: Option<usize>,
     /// Longer side of the processing grid; 0 processes at the input size.
     pub resolution: Option<i64>,
-    /// Predictions per image (Marigold only), combined by the per-pixel median.
+    /// Samples per image (Marigold and the pixel model), combined by the per-pixel median.
     pub ensemble: usize,
     /// Views (x ensemble members) through the UNet at once.
     pub batch_size: usize,

@@ -40,7 +40,8 @@ impl IntrinsicModel for RgbX {
     fn passes(&self, opts: &PredictorOptions) -> Result<Vec<Pass>> {
         if opts.ensemble > 1 {
             return Err(Error::Input(
-                "--ensemble is Marigold's; RGB<->X runs one sample per AOV".into(),
+                "--ensemble is Marigold's and the pixel model's; RGB<->X runs one sample per AOV"
+                    .into(),
             ));
         }
         let aovs = if opts.aovs.is_empty() {

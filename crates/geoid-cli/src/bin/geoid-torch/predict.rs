@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use geoid_cli::commands::options::model::ModelArgs;
 use geoid_cli::commands::options::subset::ViewSubsetArgs;
 use geoid_cli::progress::bar;
@@ -60,9 +60,6 @@ pub struct Args {
     pub out: PathBuf,
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Predictions per view, combined by the per-pixel median.
-    #[arg(long, default_value_t = 1)]
-    pub ensemble: usize,
     /// Samples through the UNet at once (views x ensemble members; same-size views share a batch).
     #[arg(long, default_value_t = 1)]
     pub batch_size: usize,
@@ -90,14 +87,11 @@ struct Summary<'a> {
 
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
-    if a.ensemble == 0 {
-        bail!("--ensemble must be at least 1");
-    }
     check_output(&a.out, &[&a.images])?;
     let m = ModelSettings::from(&a.model);
     let subset = ViewSubset::from(&a.subset);
     let png = m.png()?;
-    let opts = m.options(false, a.ensemble, a.batch_size)?;
+    let opts = m.options(false, m.ensemble, a.batch_size)?;
     let mut l = m.load(&a.images)?;
     let steps = l.model.steps(&opts);
     let resolution = l.model.resolution(&opts);
@@ -105,11 +99,11 @@ pub fn run(a: Args) -> Result<()> {
     let n = images.len();
     let key = images_fingerprint(&l.images)?
         .str(&m.fingerprint(steps, resolution, &opts)?.hex())
-        .str(&format!("{} {}", a.ensemble, a.batch_size))
+        .str(&format!("{} {}", m.ensemble, a.batch_size))
         .hex();
     tracing::info!(
         "{n} views, {steps} steps at {resolution} px, ensemble {}",
-        a.ensemble
+        m.ensemble
     );
     let t1 = Instant::now();
     let pb = bar(n as u64, "predicting");
@@ -141,7 +135,7 @@ pub fn run(a: Args) -> Result<()> {
         views: n,
         steps,
         processing_resolution: resolution,
-        ensemble: a.ensemble,
+        ensemble: m.ensemble,
         seed: a.model.noise.is_none().then_some(a.model.seed),
         noise_file: a.model.noise.as_ref().map(|p| p.display().to_string()),
         device: l.device.clone(),

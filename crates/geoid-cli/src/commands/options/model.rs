@@ -53,6 +53,10 @@ pub struct ModelArgs {
     /// PNG depth of the viewable copies (8 or 16; 0 writes EXR only).
     #[arg(long, default_value_t = ModelSettings::default().png_bits)]
     pub png_bits: u8,
+    /// Samples per view, each from its own noise, combined by the per-pixel median (Marigold
+    /// and the pixel model; guide and run guide every sample). Costs E times the sampling.
+    #[arg(long, value_name = "E", default_value_t = 1, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]
+    pub ensemble: usize,
 }
 
 impl From<&ModelArgs> for ModelSettings {
@@ -69,6 +73,7 @@ impl From<&ModelArgs> for ModelSettings {
             device: a.device.clone(),
             precision: a.precision.clone(),
             png_bits: a.png_bits,
+            ensemble: a.ensemble,
         }
     }
 }
