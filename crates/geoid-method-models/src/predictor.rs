@@ -50,7 +50,7 @@ pub trait Model {
     fn paper_steps_and_resolution(&self) -> (usize, i64);
     /// The run options; `paper` takes the paper's steps and resolution as defaults (guide and
     /// run) instead of the model's own, and then needs a modality the consensus has.
-    fn options(&self, paper: bool, ensemble: usize, batch_size: usize) -> Result<PredictorOptions>;
+    fn options(&self, paper: bool, batch_size: usize) -> Result<PredictorOptions>;
     /// Checks the device options, lists the images and loads the model (callers check
     /// [`ModelSettings::options`] first, so a mistyped option fails before the slow load).
     fn load(&self, images: &Path) -> Result<Loaded>;
@@ -97,7 +97,7 @@ impl Model for ModelSettings {
 
     /// The run options; `paper` takes the paper's steps and resolution as defaults (guide and
     /// run) instead of the model's own, and then needs a modality the consensus has.
-    fn options(&self, paper: bool, ensemble: usize, batch_size: usize) -> Result<PredictorOptions> {
+    fn options(&self, paper: bool, batch_size: usize) -> Result<PredictorOptions> {
         let kind = self.kind();
         let aovs = match (&self.modalities, kind) {
             (None, _) => Vec::new(),
@@ -128,7 +128,7 @@ impl Model for ModelSettings {
         Ok(PredictorOptions {
             steps,
             resolution,
-            ensemble,
+            ensemble: self.ensemble,
             batch_size,
             aovs,
         })

@@ -60,7 +60,7 @@ pub fn run(cfg: &RunConfig, progress: &mut dyn Progress) -> Result<RunOutcome> {
     let png = m.png()?;
     let images = geometry::select(list_images(&cfg.images)?, cfg.views, cfg.view_seed)?;
     let names: Vec<String> = images.iter().map(|i| i.name.clone()).collect();
-    let opts = m.options(true, m.ensemble, 1)?;
+    let opts = m.options(true, 1)?;
     let mut resume = Resume::open(&cfg.out)?;
     let mut outcome = RunOutcome {
         only: cfg.only,

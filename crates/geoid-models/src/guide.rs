@@ -146,12 +146,9 @@ pub fn guide(
             .draw(&img.name, model.noise_draws(members), &shape)?
             .to_device(device)];
         // Every member is guided by the view's targets, beside its own copy of the photo.
-        let condition = match members {
-            1 => prepared.condition.shallow_clone(),
-            e => prepared
-                .condition
-                .repeat_interleave_self_int(e as i64, 0, None),
-        };
+        let condition = prepared
+            .condition
+            .repeat_interleave_self_int(members as i64, 0, None);
         let mut passes = Vec::new();
         for pass in &run.passes {
             // In the model's precision, as the unguided pass has it.

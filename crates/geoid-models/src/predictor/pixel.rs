@@ -36,10 +36,7 @@ fn members_condition(condition: &Tensor, start: &Tensor) -> Result<Tensor> {
             "{b} noise draws for {n} views: the pixel model needs the same number of draws for every view"
         )));
     }
-    Ok(match b / n {
-        1 => condition.shallow_clone(),
-        e => condition.repeat_interleave_self_int(e, 0, None),
-    })
+    Ok(condition.repeat_interleave_self_int(b / n, 0, None))
 }
 
 /// The per-pixel median over each view's `e` members of `x` [N x E, C, H, W] (member-minor):

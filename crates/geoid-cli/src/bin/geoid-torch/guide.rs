@@ -86,7 +86,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let cfg = settings.config(m.kind(), steps)?;
     let png = m.png()?;
-    let opts = m.options(true, m.ensemble, 1)?;
+    let opts = m.options(true, 1)?;
     let consensus = consensus_file::read(&a.consensus)?;
     let names: Vec<String> = consensus.views.iter().map(|v| v.name.clone()).collect();
     let picked = subset.pick(&names)?;

@@ -91,7 +91,7 @@ pub fn run(a: Args) -> Result<()> {
     let m = ModelSettings::from(&a.model);
     let subset = ViewSubset::from(&a.subset);
     let png = m.png()?;
-    let opts = m.options(false, m.ensemble, a.batch_size)?;
+    let opts = m.options(false, a.batch_size)?;
     let mut l = m.load(&a.images)?;
     let steps = l.model.steps(&opts);
     let resolution = l.model.resolution(&opts);
