@@ -17,4 +17,6 @@ if [ "$free_gb" -lt 10 ]; then
 fi
 python scripts/fixtures/published_random.py "$work" 2>&1 | grep -v -e '%|' -e accelerate -e '^```' -e '^\.$' || true
 test -f "$work/oracle.safetensors"
-GEOID_PUBLISHED="$work" cargo test -p geoid-models --test published -- --ignored --nocapture
+# The package selection of scripts/test.sh's step 2 (not `-p geoid-models`), so that cargo reuses
+# its build: another selection unifies the dependencies' features differently and rebuilds them.
+GEOID_PUBLISHED="$work" cargo test --workspace --exclude geoid-core --test published -- --ignored --nocapture

@@ -18,8 +18,9 @@ venv=${GEOID_RAY_VENV:-$HOME/.cache/geoid/ray-venv}
   "$venv/bin/pip" install -q --disable-pip-version-check "ray==2.61.0" numpy pytest
 eval "$(bash scripts/torch-env.sh)"
 # The test profile's build (opt-level 2, in target/debug/), which scripts/test.sh has just made
-# for the command tests, so that nothing is compiled again here.
-cargo build -q --profile test -p geoid-cli
+# for the command tests, so that nothing is compiled again here: the same package selection as
+# its step 2 (another one unifies the dependencies' features differently and rebuilds them).
+cargo build -q --profile test --workspace --exclude geoid-core --bins
 wheel=${GEOID_WHEEL:-$(ls target/wheels/geoid-*.whl 2>/dev/null | head -1 || true)}
 if [ -z "$wheel" ]; then
   build_venv=${GEOID_PY_BUILD_VENV:-$HOME/.cache/geoid/py-build}

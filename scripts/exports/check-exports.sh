@@ -18,7 +18,9 @@ python -c 'import nerfstudio.data.dataparsers.nerfstudio_dataparser' 2>/dev/null
   pip install -q --disable-pip-version-check jaxtyping rich tyro imageio opencv-python-headless \
     pillow msgspec websockets tensorboard
 }
-env -u LIBTORCH_USE_PYTORCH cargo build -q -p geoid-cli --no-default-features
+# The engine-free build of scripts/test.sh's step 1 (its profile and package selection), which
+# cargo reuses rather than compiling again.
+env -u LIBTORCH_USE_PYTORCH cargo build -q --profile test -p geoid-core -p geoid-cli --no-default-features
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 scene=data/scenes/tabletop

@@ -14,6 +14,9 @@ if [ -z "$browser" ]; then
 fi
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
-GEOID_REPORT_OUT="$out" env -u LIBTORCH_USE_PYTORCH cargo test -q -p geoid-method \
+# The package selection of scripts/test.sh's step 2, whose build cargo reuses (the filter leaves
+# one test of geoid-method's and none of the other crates').
+eval "$(bash scripts/torch-env.sh)"
+GEOID_REPORT_OUT="$out" cargo test -q --workspace --exclude geoid-core \
   --lib report::tests::truth_rows_error_maps_and_escaped_names
 python3 scripts/exports/check_report.py "$out" "$browser"
