@@ -17,6 +17,16 @@ if [ "$free_gb" -lt 10 ]; then
 fi
 python scripts/fixtures/published_random.py "$work" 2>&1 | grep -v -e '%|' -e accelerate -e '^```' -e '^\.$' || true
 test -f "$work/oracle.safetensors"
-# The package selection of scripts/test.sh's step 2 (not `-p geoid-models`), so that cargo reuses
-# its build: another selection unifies the dependencies' features differently and rebuilds them.
-GEOID_PUBLISHED="$work" cargo test --workspace --exclude geoid-core --test published -- --ignored --nocapture
+# The build of scripts/test.sh's step 2, reused as it is: its package selection and all its test
+# targets, the two ignored tests picked by name. (`-p geoid-models` or `--test published` build
+# another unit graph - features unified over fewer packages, anyhow built for the host alone -
+# and rebuild torch-sys and everything above it: 2-5 minutes.) Each test binary of the workspace
+# starts once and runs nothing else; the count below makes sure the filter still finds both.
+log="$work/published.log"
+GEOID_PUBLISHED="$work" cargo test --workspace --exclude geoid-core --tests -- --ignored \
+  --nocapture as_published_loads_and_matches 2>&1 | tee "$log"
+ran=$(grep -c -E 'test [a-z0-9_]+_as_published_loads_and_matches_[a-z_]+ \.\.\. ok' "$log" || true)
+if [ "$ran" != 2 ]; then
+  echo "the published-layout tests: $ran of 2 ran and passed (see above)" >&2
+  exit 1
+fi
