@@ -7,8 +7,9 @@ the target, [build-dependencies] for those of build scripts and proc macros).
 
     python3 scripts/check-features.py
 
-The two builds are those of scripts/test.sh (its steps 1 and 2); every other cargo command of CI
-uses one of the two package selections. Reads `cargo tree` only (no compilation).
+The two builds are those of scripts/test.sh (its steps 1 and 2); the later cargo commands of CI
+reuse their package selections (clippy's check builds are apart). Reads `cargo tree` only (no
+compilation).
 """
 
 import subprocess
