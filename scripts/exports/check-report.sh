@@ -4,7 +4,7 @@
 # scripts/exports/check_report.py loads it (every image loads, lies in the grid, the screenshot
 # is the window's size and not blank). Skipped, successfully, where no Chromium is installed
 # (Debian: apt-get install -y chromium), so CI machines without it pass. About 20 s with the
-# build cached.
+# build of scripts/test.sh cached (it runs in that build, with the torch environment).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 browser=${CHROMIUM:-$(command -v chromium || command -v chromium-browser || true)}
