@@ -7,17 +7,29 @@ the target, [build-dependencies] for those of build scripts and proc macros).
 
     python3 scripts/check-features.py
 
-The two builds are those of scripts/test.sh (its steps 1 and 2); the later cargo commands of CI
-reuse their package selections (clippy's check builds are apart). Reads `cargo tree` only (no
+The two builds are those of scripts/test.sh (its steps 1 and 2), whose package selections
+scripts/selections.sh defines for every script of CI (clippy's check builds are apart). Reads `cargo tree` only (no
 compilation).
 """
 
 import subprocess
 import sys
 from collections import defaultdict
+from pathlib import Path
 
-ENGINE_FREE = ["-p", "geoid-core", "-p", "geoid-cli", "--no-default-features"]
-WITH_LIBTORCH = ["--workspace", "--exclude", "geoid-core"]
+SELECTIONS = Path(__file__).with_name("selections.sh")
+
+
+def selection(name):
+    """The cargo arguments of a package selection of scripts/selections.sh, as bash reads it."""
+    out = subprocess.run(
+        ["bash", "-c", f'source "$1"; printf "%s\\n" "${{{name}[@]}}"', "-", str(SELECTIONS)],
+        check=True, capture_output=True, text=True,
+    ).stdout
+    args = [a for a in out.splitlines() if a]
+    if not args:
+        sys.exit(f"check-features: {SELECTIONS} defines no {name}")
+    return args
 
 
 def feature_sets(selection):
@@ -42,8 +54,8 @@ def feature_sets(selection):
 
 
 def main():
-    free = feature_sets(ENGINE_FREE)
-    full = feature_sets(WITH_LIBTORCH)
+    free = feature_sets(selection("ENGINE_FREE"))
+    full = feature_sets(selection("WITH_LIBTORCH"))
     bad = []
     for name in sorted(set(free) & set(full)):
         for features in free[name] - full[name]:

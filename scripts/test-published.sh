@@ -7,6 +7,7 @@
 # test run for its size; CI runs it after scripts/test.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/selections.sh
 eval "$(GEOID_DEV_TOOLS=1 bash scripts/torch-env.sh)"
 work=$(mktemp -d "${TMPDIR:-/tmp}/geoid-published.XXXXXX")
 trap 'rm -rf "$work"' EXIT
@@ -23,7 +24,7 @@ test -f "$work/oracle.safetensors"
 # and rebuild torch-sys and everything above it: 2-5 minutes.) Each test binary of the workspace
 # starts once and runs nothing else; the count below makes sure the filter still finds both.
 log="$work/published.log"
-GEOID_PUBLISHED="$work" cargo test --workspace --exclude geoid-core --tests -- --ignored \
+GEOID_PUBLISHED="$work" cargo test "${WITH_LIBTORCH[@]}" --tests -- --ignored \
   --nocapture as_published_loads_and_matches 2>&1 | tee "$log"
 ran=$(grep -c -E 'test [a-z0-9_]+_as_published_loads_and_matches_[a-z_]+ \.\.\. ok' "$log" || true)
 if [ "$ran" != 2 ]; then

@@ -11,6 +11,7 @@
 # built here with maturin, as scripts/test.sh builds it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/selections.sh
 py=${PYTHON:-python3}
 venv=${GEOID_RAY_VENV:-$HOME/.cache/geoid/ray-venv}
 [ -x "$venv/bin/python" ] || "$py" -m venv "$venv"
@@ -20,7 +21,7 @@ eval "$(bash scripts/torch-env.sh)"
 # The test profile's build (opt-level 2, in target/debug/), which scripts/test.sh has just made
 # for the command tests, so that nothing is compiled again here: the same package selection as
 # its step 2 (another one unifies the dependencies' features differently and rebuilds them).
-cargo build -q --profile test --workspace --exclude geoid-core --bins
+cargo build -q --profile test "${WITH_LIBTORCH[@]}" --bins
 wheel=${GEOID_WHEEL:-$(ls target/wheels/geoid-*.whl 2>/dev/null | head -1 || true)}
 if [ -z "$wheel" ]; then
   build_venv=${GEOID_PY_BUILD_VENV:-$HOME/.cache/geoid/py-build}

@@ -12,19 +12,20 @@
 #      virtual environment.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-if cargo tree -p geoid-cli --no-default-features -e normal | grep -i torch; then
+source scripts/selections.sh
+if cargo tree "${ENGINE_FREE[@]}" -e normal | grep -i torch; then
   echo "the engine-free build depends on a torch crate (above)" >&2
   exit 1
 fi
 env -u LIBTORCH -u LIBTORCH_USE_PYTORCH -u LIBTORCH_INCLUDE -u LIBTORCH_LIB \
-  cargo test -p geoid-core -p geoid-cli --no-default-features --no-fail-fast
+  cargo test "${ENGINE_FREE[@]}" --no-fail-fast
 eval "$(bash scripts/torch-env.sh)"
-cargo test --workspace --exclude geoid-core --no-fail-fast
+cargo test "${WITH_LIBTORCH[@]}" --no-fail-fast
 # The same package selection as step 2, so no dependency is rebuilt with other features: the
 # model tests and the model commands' tests, under each other kernel set.
 for cap in $(bash scripts/cpu-capabilities.sh); do
   echo "== model tests under ATEN_CPU_CAPABILITY=$cap"
-  ATEN_CPU_CAPABILITY=$cap cargo test --workspace --exclude geoid-core --no-fail-fast
+  ATEN_CPU_CAPABILITY=$cap cargo test "${WITH_LIBTORCH[@]}" --no-fail-fast
 done
 
 # 4. The Python package: the wheel built with maturin (in a build environment of its own),

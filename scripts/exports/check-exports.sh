@@ -12,6 +12,7 @@
 # about 2 minutes).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source scripts/selections.sh
 eval "$(bash scripts/torch-env.sh)"
 python -c 'import nerfstudio.data.dataparsers.nerfstudio_dataparser' 2>/dev/null || {
   pip install -q --disable-pip-version-check --no-deps nerfstudio==1.1.5 viser==0.2.7
@@ -20,7 +21,7 @@ python -c 'import nerfstudio.data.dataparsers.nerfstudio_dataparser' 2>/dev/null
 }
 # The engine-free build of scripts/test.sh's step 1 (its profile and package selection), which
 # cargo reuses rather than compiling again.
-env -u LIBTORCH_USE_PYTORCH cargo build -q --profile test -p geoid-core -p geoid-cli --no-default-features
+env -u LIBTORCH_USE_PYTORCH cargo build -q --profile test "${ENGINE_FREE[@]}"
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 scene=data/scenes/tabletop

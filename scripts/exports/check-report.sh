@@ -7,6 +7,7 @@
 # build of scripts/test.sh cached (it runs in that build, with the torch environment).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source scripts/selections.sh
 browser=${CHROMIUM:-$(command -v chromium || command -v chromium-browser || true)}
 if [ -z "$browser" ]; then
   echo "check-report: no chromium on PATH; skipped" >&2
@@ -17,6 +18,6 @@ trap 'rm -rf "$out"' EXIT
 # The package selection of scripts/test.sh's step 2, whose build cargo reuses (the filter leaves
 # one test of geoid-method's and none of the other crates').
 eval "$(bash scripts/torch-env.sh)"
-GEOID_REPORT_OUT="$out" cargo test -q --workspace --exclude geoid-core \
+GEOID_REPORT_OUT="$out" cargo test -q "${WITH_LIBTORCH[@]}" \
   --lib report::tests::truth_rows_error_maps_and_escaped_names
 python3 scripts/exports/check_report.py "$out" "$browser"
