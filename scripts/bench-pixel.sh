@@ -9,6 +9,9 @@
 #   bash scripts/bench-pixel.sh median [SCENES] # the same with the paper's median consensus (the
 #                                               # pixel model's default is the mean) into
 #                                               # docs/bench/pixel/median/
+#   bash scripts/bench-pixel.sh ensemble E [SCENES]  # the main run with --ensemble E (E samples
+#                                               # per view, both passes) into
+#                                               # docs/bench/pixel/ensemble<E>/
 #   bash scripts/bench-pixel.sh ablations       # tabletop, perturbed geometry, V = 8, k = 5,
 #                                               # then the whole tabletop benchmark at lr 0.01
 #
@@ -31,6 +34,15 @@ if [ "$what" = all ] || [ "$what" = main ]; then
       --out "$out/$scene"
   done
 fi
+if [ "$what" = ensemble ]; then
+  e=${1:?bench-pixel.sh ensemble E [SCENES]: give the ensemble size}
+  shift
+  for scene in ${*:-tabletop room courtyard}; do
+    "$geoid" -q bench consistency --scene "data/scenes/$scene" --model pixel --device cpu \
+      --ensemble "$e" --out "$out/ensemble$e/$scene"
+  done
+  exit 0
+fi
 if [ "$what" = all ] || [ "$what" = median ]; then
   for scene in $scenes; do
     "$geoid" -q bench consistency --scene "data/scenes/$scene" --model pixel --device cpu \
@@ -40,16 +52,17 @@ fi
 
 # Table 3: one change each against the defaults (median, outlier rejection with k = 3, Adam,
 # guidance on the last 80 % of the steps) at lr 0.05 and the median, the model's defaults when
-# they were made: `defaults` is lr 0.05, and today's defaults (lr 0.01, the mean, chosen in
-# docs/bench/pixel/tuning.md) are the main run.
+# they were made, spelled out: `defaults` is lr 0.05 from 0.2, and today's defaults (lr 0.02 on
+# the last half, the mean, chosen in docs/bench/pixel/tuning-margin.md) are the main run.
 ablate() {
   local name=$1
   shift
-  local lr=(--lr 0.05) est=(--estimator median)
+  local lr=(--lr 0.05) est=(--estimator median) from=(--guide-from 0.2)
   [[ " $* " == *" --lr "* ]] && lr=()
   [[ " $* " == *" --estimator "* ]] && est=()
+  [[ " $* " == *" --guide-from "* ]] && from=()
   "$geoid" -q bench consistency --scene data/scenes/tabletop --model pixel --device cpu \
-    --geometry perturbed --views 8 --subsets 5 --out "$out/ablations/$name" "${lr[@]}" "${est[@]}" "$@" > /dev/null
+    --geometry perturbed --views 8 --subsets 5 --out "$out/ablations/$name" "${lr[@]}" "${est[@]}" "${from[@]}" "$@" > /dev/null
   echo "$name $*"
 }
 [ "$what" = main ] || [ "$what" = median ] && exit 0

@@ -4,6 +4,7 @@
 # so the defaults are not fitted to the three benchmark scenes.
 #
 #   bash scripts/tune-pixel.sh [VARIANT...]    # default: every variant below
+#   GEOID_TUNING_OUT=docs/bench/pixel/tuning-margin bash scripts/tune-pixel.sh ...   # elsewhere
 #
 # Each variant is one `geoid bench consistency --model pixel` per validation scene (V = 8, 16,
 # 2 subsets, true and perturbed geometry; every setting spelled out, so that a variant means the
@@ -23,7 +24,8 @@ if [ -z "$geoid" ]; then
   cargo build --release -q -p geoid-cli
   geoid=target/release/geoid-torch
 fi
-out=docs/bench/pixel/tuning
+# A variant already in the folder is not run again: a new pipeline needs a new folder.
+out=${GEOID_TUNING_OUT:-docs/bench/pixel/tuning}
 mkdir -p "$out"
 
 declare -A variants=(
@@ -32,6 +34,9 @@ declare -A variants=(
   [lr-0.01]="--lr 0.01 --guide-from 0.2 --estimator median"
   [lr-0.005]="--lr 0.005 --guide-from 0.2 --estimator median"
   [lr-0.01-mean]="--lr 0.01 --guide-from 0.2 --estimator mean"
+  [lr-0.005-mean]="--lr 0.005 --guide-from 0.2 --estimator mean"
+  [lr-0.01-mean-from-0.5]="--lr 0.01 --guide-from 0.5 --estimator mean"
+  [lr-0.02-mean-from-0.5]="--lr 0.02 --guide-from 0.5 --estimator mean"
   [lr-0.01-no-outlier-rejection]="--lr 0.01 --guide-from 0.2 --outlier-k inf --estimator median"
   [lr-0.01-from-0.5]="--lr 0.01 --guide-from 0.5 --estimator median"
   [sgd-0.003]="--optimizer sgd --lr 0.003 --guide-from 0.2 --estimator median"
@@ -51,5 +56,5 @@ for name in "${names[@]}"; do
     echo "$name $scene done"
   done
 done
-python3 scripts/bench/tuning_table.py "$out" > "$out/../tuning.md"
-cat "$out/../tuning.md"
+python3 scripts/bench/tuning_table.py "$out" > "$out.md"
+cat "$out.md"

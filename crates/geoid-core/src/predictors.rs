@@ -64,19 +64,22 @@ const RGBX: Entry = Entry {
 };
 
 /// The pixel model's own defaults (its latent is the maps themselves, in [-1, 1]): 10 steps
-/// at its 96 px training scale; Adam at lr 0.01 on the last 80 % of the steps and the mean
+/// at its 96 px training scale; Adam at lr 0.02 on the last half of the steps and the mean
 /// estimator, chosen on the validation scenes (`scripts/tune-pixel.sh`,
-/// docs/bench/pixel/tuning.md): lr 0.05 costs albedo PSNR nearly everywhere, 0.005 leaves the
-/// MAD within 20 % of unguided, and with this model's few, jointly wrong views the median
-/// picks one view's value where the mean averages them (-0.7 dB against -0.04 on the study).
+/// docs/bench/pixel/tuning.md and tuning-margin.md): lr 0.05 costs albedo PSNR nearly
+/// everywhere, 0.005 leaves the MAD within 20 % of unguided, the early steps guided cost
+/// PSNR where the same lr on the later half does not (every validation row within 0.02 dB,
+/// against 0.13 dB at lr 0.01 from a fifth), and with this model's few, jointly wrong views
+/// the median picks one view's value where the mean averages them (-0.7 dB against -0.04 on
+/// the study).
 const PIXEL: Entry = Entry {
     name: "pixel",
     aliases: &[],
     about: "geoid's small pixel-space model (2 M parameters, 96 px), trained on procedural renders and embedded in the binary: the whole method with no download, in seconds on a CPU",
     hub_id: None,
     paper_steps: 10,
-    paper_lr: 0.01,
-    guide_from: GUIDE_FROM,
+    paper_lr: 0.02,
+    guide_from: 0.5,
     estimator: Estimator::Mean,
     paper_resolution: 96,
 };
@@ -196,10 +199,11 @@ mod tests {
         assert_eq!(paper(PredictorKind::RgbX), (50, 10.0, 512));
         assert_eq!(PredictorKind::Pixel.hub_id(), None);
         // The pixel model's own, chosen on the validation scenes (docs/bench/pixel/tuning.md).
-        assert_eq!(paper(PredictorKind::Pixel), (10, 0.01, 96));
-        for k in PredictorKind::ALL {
+        assert_eq!(paper(PredictorKind::Pixel), (10, 0.02, 96));
+        for k in [PredictorKind::Marigold, PredictorKind::RgbX] {
             assert_eq!(k.default_guide_from(), 0.2, "{k:?}");
         }
+        assert_eq!(PredictorKind::Pixel.default_guide_from(), 0.5);
         assert_eq!(
             PredictorKind::Marigold.default_estimator(),
             Estimator::Median

@@ -14,18 +14,18 @@ use crate::predict::{
     noise_shape, whole_image_grid, AovMaps, InputImage, NoiseSource, PredictOutput, Run,
 };
 use crate::predictor::model::{Guided, IntrinsicModel, PredictorOptions};
+use crate::processing::ProcessingGrid;
 
 /// The targets of view `view` (consensus order) for each modality in [`Modality::ALL`] order,
 /// moved from the view's prediction grid to the processing grid `grid` of its image (absent
-/// modalities give empty sets). `resized` is the (H, W) of the image on the processing grid
-/// before padding.
+/// modalities give empty sets).
 pub fn view_targets(
     consensus: &Consensus,
     view: usize,
-    resized: (i64, i64),
+    grid: &ProcessingGrid,
     device: Device,
 ) -> Result<Vec<ViewTargets>> {
-    let map = to_processing(&consensus.views[view], resized);
+    let map = to_processing(&consensus.views[view], grid);
     Modality::ALL
         .iter()
         .map(
@@ -49,15 +49,18 @@ pub fn view_targets(
 }
 
 /// The map from a view's prediction grid to its processing grid: both cover the whole image,
-/// the processing grid at the resized size (padding is right and bottom, so it adds no offset).
-pub fn to_processing(pred_grid: &ViewGrid, resized: (i64, i64)) -> Affine2 {
-    let processing = ViewGrid::whole_image(
+/// the processing grid at the resized size, shifted by the margin (the padding is right and
+/// bottom, so it adds no offset).
+pub fn to_processing(pred_grid: &ViewGrid, grid: &ProcessingGrid) -> Affine2 {
+    let mut processing = ViewGrid::whole_image(
         pred_grid.name.clone(),
         pred_grid.image_width,
         pred_grid.image_height,
-        resized.1 as usize,
-        resized.0 as usize,
+        grid.resized.1 as usize,
+        grid.resized.0 as usize,
     );
+    processing.offset_x += grid.margin as f64;
+    processing.offset_y += grid.margin as f64;
     pred_grid.affine_to(&processing)
 }
 
@@ -140,7 +143,7 @@ pub fn guide(
         let s = image.size();
         let prepared = model.prepare(&image, run.resolution, run.batch)?;
         let device = prepared.condition.device();
-        let all = view_targets(consensus, vi, prepared.grid.resized, device)?;
+        let all = view_targets(consensus, vi, &prepared.grid, device)?;
         let shape = noise_shape(model, prepared.grid.latent);
         let drawn = [noise
             .draw(&img.name, model.noise_draws(members), &shape)?
@@ -201,7 +204,13 @@ mod tests {
     fn targets_move_to_the_processing_grid_through_the_image() {
         // Predictions at 64 x 48 of a 128 x 96 image; processed at 32 x 24 (+ padding).
         let pred = ViewGrid::whole_image("v", 128, 96, 64, 48);
-        let m = to_processing(&pred, (24, 32));
+        let grid = |resized, margin| ProcessingGrid {
+            resized,
+            margin,
+            padding: (0, 0),
+            latent: resized,
+        };
+        let m = to_processing(&pred, &grid((24, 32), 0));
         // Prediction pixel u covers image [2u, 2u + 2); processing pixel p covers [4p, 4p + 4):
         // p = (u + 0.5) / 2 - 0.5.
         let (u, v) = m.apply(1.0, 3.0);
@@ -214,11 +223,17 @@ mod tests {
             (u - 31.25).abs() < 1e-12 && (v - 23.25).abs() < 1e-12,
             "{u} {v}"
         );
+        // The pixel model's margin of 4 moves the image 4 pixels right and down its grid.
+        let (u, v) = to_processing(&pred, &grid((24, 32), 4)).apply(63.0, 47.0);
+        assert!(
+            (u - 35.25).abs() < 1e-12 && (v - 27.25).abs() < 1e-12,
+            "{u} {v}"
+        );
         // RGB<->X floors each side on its own: a 22 wide, 30 high image (predicted at its size)
         // at 32 is processed at 22 x 32 (width 23 floored to 22): y scales by 32 / 30, x not at
         // all, so p_y = (v + 0.5) * 32 / 30 - 0.5.
         let pred = ViewGrid::whole_image("w", 22, 30, 22, 30);
-        let (u, v) = to_processing(&pred, (32, 22)).apply(5.0, 29.0);
+        let (u, v) = to_processing(&pred, &grid((32, 22), 0)).apply(5.0, 29.0);
         assert!(
             (u - 5.0).abs() < 1e-12 && (v - (29.5 * 32.0 / 30.0 - 0.5)).abs() < 1e-12,
             "{u} {v}"

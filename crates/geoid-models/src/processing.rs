@@ -10,11 +10,23 @@ use crate::error::{Error, Result};
 pub struct ProcessingGrid {
     /// Resized size (H, W) before padding.
     pub resized: (i64, i64),
-    /// Padding (bottom, right) to a multiple of the network's factor.
+    /// Pixels replicated on every side of the resized image before the padding to a multiple
+    /// (0 but for the pixel model: see `pipelines::pixel::EDGE_MARGIN`).
+    pub margin: i64,
+    /// Padding (bottom, right) to a multiple of the network's factor, after the margin.
     pub padding: (i64, i64),
     /// Size (h, w) of the prediction the sampler denoises: the padded size over the VAE
     /// factor, or the padded size itself for a model without a VAE.
     pub latent: (i64, i64),
+}
+
+impl ProcessingGrid {
+    /// The resized image's own pixels of `x` [..., H, W] on this grid: without the margin
+    /// and the padding.
+    pub fn crop(&self, x: &Tensor) -> Tensor {
+        x.narrow(-2, self.margin, self.resized.0)
+            .narrow(-1, self.margin, self.resized.1)
+    }
 }
 
 /// The size whose longer side is `max_edge`, the shorter scaled by floor division as the
@@ -71,46 +83,54 @@ pub fn pad_to_multiple(x: &Tensor, align: i64) -> Result<(Tensor, (i64, i64))> {
     Ok((x.f_replication_pad2d([0, pw, 0, ph])?, (ph, pw)))
 }
 
-/// Removes what [`pad_to_multiple`] added.
-pub fn unpad(x: &Tensor, (ph, pw): (i64, i64)) -> Tensor {
-    let s = x.size();
-    let (h, w) = (s[s.len() - 2], s[s.len() - 1]);
-    x.narrow(-2, 0, h - ph).narrow(-1, 0, w - pw)
-}
-
 /// The grid an H x W image is processed on: resized so the longer side is `resolution` (0
-/// keeps the size), then padded (bottom, right) to a multiple of `factor`. Returns (resized,
-/// padding).
-pub fn processing_size(
+/// keeps the size), `margin` pixels added on every side, then padded (bottom, right) to a
+/// multiple of `factor`. `latent` is the padded size (divide it by a VAE's factor).
+pub fn processing_grid(
     h: i64,
     w: i64,
     resolution: i64,
+    margin: i64,
     factor: i64,
-) -> Result<((i64, i64), (i64, i64))> {
+) -> Result<ProcessingGrid> {
     let resized = if resolution > 0 {
         max_edge_size(h, w, resolution)?
     } else {
         (h, w)
     };
+    let framed = (resized.0 + 2 * margin, resized.1 + 2 * margin);
     let padding = (
-        (factor - resized.0 % factor) % factor,
-        (factor - resized.1 % factor) % factor,
+        (factor - framed.0 % factor) % factor,
+        (factor - framed.1 % factor) % factor,
     );
-    Ok((resized, padding))
+    Ok(ProcessingGrid {
+        resized,
+        margin,
+        padding,
+        latent: (framed.0 + padding.0, framed.1 + padding.1),
+    })
 }
 
-/// `images` [N, 3, H, W] in [0, 1] on `device` as the networks take them: [-1, 1], resized
-/// (antialiased) to `resized`, padded by replication to a multiple of `factor`, f32.
+/// `images` [N, 3, H, W] in [0, 1] on `device` as the networks take them on `grid`: [-1, 1],
+/// resized (antialiased) to `grid.resized`, the margin and then the padding to a multiple of
+/// `factor` added by replication, f32.
 pub fn to_network_input(
     images: &Tensor,
     device: tch::Device,
-    resized: (i64, i64),
+    grid: &ProcessingGrid,
     factor: i64,
 ) -> Result<Tensor> {
     let s = images.size();
+    let resized = grid.resized;
     let x = images.to_device(device).to_kind(tch::Kind::Float) * 2.0 - 1.0;
     let x = if resized != (s[2], s[3]) {
         resize_antialias(&x, resized.0, resized.1)?
+    } else {
+        x
+    };
+    let m = grid.margin;
+    let x = if m > 0 {
+        x.f_replication_pad2d([m, m, m, m])?
     } else {
         x
     };
@@ -138,7 +158,38 @@ mod tests {
     }
 
     #[test]
-    fn padding_replicates_the_last_row_and_column_and_unpads_back() {
+    fn the_margin_and_the_padding_replicate_the_edges_and_crop_back() {
+        // A 2 x 3 image, kept at its size, a margin of 1, padded to a multiple of 4: the
+        // framed 4 x 5 grows to 4 x 8 (padding 0 rows, 3 columns).
+        let grid = processing_grid(2, 3, 0, 1, 4).unwrap();
+        assert_eq!(grid.resized, (2, 3));
+        assert_eq!(grid.padding, (0, 3));
+        assert_eq!(grid.latent, (4, 8));
+        let image = Tensor::arange(6, (Kind::Float, Device::Cpu)).reshape([1, 1, 2, 3]) / 5.0;
+        let image = image.repeat([1, 3, 1, 1]);
+        let x = to_network_input(&image, Device::Cpu, &grid, 4).unwrap();
+        assert_eq!(x.size(), [1, 3, 4, 8]);
+        let at = |r: i64, c: i64| f64::try_from(x.get(0).get(0).get(r).get(c)).unwrap();
+        // Network values are 2 p - 1 of pixel p / 5: the top-left corner repeats pixel 0
+        // (-1), the image starts at (1, 1), the bottom-right corner repeats pixel 5 (1).
+        assert_eq!(at(0, 0), -1.0);
+        assert_eq!(at(1, 1), -1.0);
+        assert!((at(1, 2) - (2.0 * 0.2 - 1.0)).abs() < 1e-6);
+        assert_eq!(at(3, 7), 1.0);
+        assert_eq!(at(2, 4), 1.0);
+        let back = grid.crop(&x);
+        assert_eq!(back.size(), [1, 3, 2, 3]);
+        assert!(f64::try_from((back - (image * 2.0 - 1.0)).abs().max()).unwrap() < 1e-6);
+        // Without a margin the grid is the reference's: padding right and bottom only.
+        let plain = processing_grid(30, 22, 32, 0, 8).unwrap();
+        assert_eq!(
+            (plain.resized, plain.padding, plain.latent),
+            ((32, 23), (0, 1), (32, 24))
+        );
+    }
+
+    #[test]
+    fn padding_replicates_the_last_row_and_column() {
         let x = Tensor::arange(6, (Kind::Float, Device::Cpu)).reshape([1, 1, 2, 3]);
         let (p, pad) = pad_to_multiple(&x, 4).unwrap();
         assert_eq!(pad, (2, 1));
@@ -146,10 +197,5 @@ mod tests {
         // Bottom-right corner is the last pixel (5); the padded column repeats column 2.
         assert_eq!(f64::try_from(p.get(0).get(0).get(3).get(3)).unwrap(), 5.0);
         assert_eq!(f64::try_from(p.get(0).get(0).get(0).get(3)).unwrap(), 2.0);
-        assert_eq!(unpad(&p, pad).size(), [1, 1, 2, 3]);
-        assert_eq!(
-            f64::try_from((unpad(&p, pad) - &x).abs().max()).unwrap(),
-            0.0
-        );
     }
 }

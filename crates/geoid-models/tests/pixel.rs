@@ -85,15 +85,18 @@ fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
 
     let model = PixelIid::load(&out, Device::Cpu, Precision::F32).unwrap();
     assert_eq!((model.default_steps, model.default_resolution), (4, 16));
-    // A 20 x 12 photo at resolution 16: processed at 16 x 9 (12 * 16 / 20 = 9.6, floored;
-    // padded to 16 x 12), returned at
+    // A 20 x 12 photo at resolution 16: processed at 16 x 9 (12 * 16 / 20 = 9.6, floored),
+    // framed by the margin of 4 (24 x 17) and padded to a multiple of 4 (24 x 20), returned at
     // 20 x 12 with values in [0, 1].
     let photo = Tensor::rand([1, 3, 12, 20], (Kind::Float, Device::Cpu));
     let (input, grid) = model.image_input(&photo, 16).unwrap();
-    assert_eq!(grid.resized, (9, 16));
-    assert_eq!(input.size(), [1, 3, 12, 16]);
+    assert_eq!(
+        (grid.resized, grid.margin, grid.latent),
+        ((9, 16), 4, (20, 24))
+    );
+    assert_eq!(input.size(), [1, 3, 20, 24]);
     let scheduler = model.scheduler(4).unwrap();
-    let noise = Tensor::randn([1, 5, 12, 16], (Kind::Float, Device::Cpu));
+    let noise = Tensor::randn([1, 5, 20, 24], (Kind::Float, Device::Cpu));
     let x = model.sample(&input, &noise, &scheduler).unwrap();
     let out_maps = model.finish(&model.decode(&x), grid, (12, 20)).unwrap();
     assert_eq!(out_maps.size(), [1, 5, 12, 20]);
@@ -106,10 +109,10 @@ fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
         "{lo} {hi}"
     );
 
-    // Guidance to constant targets over the whole grid: the guided maps end nearer to them
-    // than the unguided ones from the same noise.
-    let pixels: Vec<[f32; 2]> = (0..9)
-        .flat_map(|v| (0..16).map(move |u| [u as f32, v as f32]))
+    // Guidance to constant targets over the whole image (inside the margin): the guided maps
+    // end nearer to them than the unguided ones from the same noise.
+    let pixels: Vec<[f32; 2]> = (4..13)
+        .flat_map(|v| (4..20).map(move |u| [u as f32, v as f32]))
         .collect();
     let t = pixels.len();
     let targets = vec![vec![
@@ -129,10 +132,10 @@ fn training_lowers_the_loss_and_writes_a_model_that_samples_and_is_guided() {
         let want = [0.6, 0.2, 0.9];
         maps.iter()
             .zip(want)
-            .map(|(m, w)| f64::try_from((m.narrow(2, 0, 9) - w).abs().mean(Kind::Float)).unwrap())
+            .map(|(m, w)| f64::try_from((grid.crop(m) - w).abs().mean(Kind::Float)).unwrap())
             .sum()
     };
-    // Measured 0.406 of the unguided error under AVX2 and the default kernels.
+    // Measured 0.390 of the unguided error under AVX2 and the default kernels.
     let (eu, eg) = (error(&x), error(&xg.detach()));
     eprintln!(
         "error to the targets: unguided {eu:.4}, guided {eg:.4}, ratio {:.3}",
@@ -179,14 +182,15 @@ fn an_ensemble_is_the_per_pixel_median_of_its_members_and_each_member_is_guided_
     tch::manual_seed(7);
     let model = PixelIid::load(&embedded_root().unwrap(), Device::Cpu, Precision::F32).unwrap();
     let pass = Pass::joint();
-    // 16 x 12 at resolution 16: processed as it is (no resize, no padding), so the maps are
-    // the processing grid's and the median of members' maps is exactly a member's value (a
+    // 16 x 12 at resolution 16: processed at its size (no resize; the margin of 4 frames it
+    // to 24 x 20, a multiple of 4, so no padding), so the maps are the processing grid's
+    // inside the margin and the median of members' maps is exactly a member's value (a
     // resize would interpolate between the medians of neighbouring pixels).
     let photo = Tensor::rand([1, 3, 12, 16], (Kind::Float, Device::Cpu));
     let prepared = IntrinsicModel::prepare(&model, &photo, 16, 1).unwrap();
     assert_eq!(
         (prepared.grid.resized, prepared.grid.latent),
-        ((12, 16), (12, 16))
+        ((12, 16), (20, 24))
     );
     let (h, w) = prepared.grid.latent;
     let scheduler = IntrinsicModel::scheduler(&model, 3).unwrap();
@@ -210,8 +214,8 @@ fn an_ensemble_is_the_per_pixel_median_of_its_members_and_each_member_is_guided_
     // f32 sums inside the kernels (a relative 1e-7 per operation, a few 1e-6 through the
     // three steps); the median picks one member's value, so it moves by as much. 1e-4 on maps
     // in [0, 1] is far above that and far below a wrong pick (members differ by ~0.1).
-    // Measured: 1.0e-6 here and 3.3e-6 for the guided pair below, under the default and the
-    // AVX2 kernels.
+    // Measured: 8.3e-7 / 1.1e-6 here and 1.2e-5 / 1.7e-5 for the guided pair below, under the
+    // AVX2 / the default kernels.
     let (mut spread, mut worst) = (0f32, 0f32);
     for (map, ens) in ensemble.iter().enumerate() {
         for (px, &e) in ens.iter().enumerate() {
@@ -234,8 +238,8 @@ fn an_ensemble_is_the_per_pixel_median_of_its_members_and_each_member_is_guided_
     // Guided as a batch of two members, each by the same targets: the first member's result
     // is its result guided alone (the loss is a sum over members and Adam moves each
     // coordinate by its own gradient), within the same rounding bound.
-    let pixels: Vec<[f32; 2]> = (0..12)
-        .flat_map(|v| (0..16).map(move |u| [u as f32, v as f32]))
+    let pixels: Vec<[f32; 2]> = (4..16)
+        .flat_map(|v| (4..20).map(move |u| [u as f32, v as f32]))
         .collect();
     let t = pixels.len();
     let view = || {

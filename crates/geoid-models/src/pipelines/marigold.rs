@@ -17,7 +17,7 @@ use crate::hub::ModelFiles;
 use crate::models::unet::UNet2DConditionModel;
 use crate::models::vae::AutoencoderKL;
 use crate::processing::{
-    check_images, processing_size, resize_bilinear, to_network_input, unpad, ProcessingGrid,
+    check_images, processing_grid, resize_bilinear, to_network_input, ProcessingGrid,
 };
 use crate::schedulers::{DdimConfig, DdimScheduler};
 use crate::text::prompts::empty_prompt_embedding;
@@ -209,11 +209,10 @@ impl Marigold {
     /// The processing grid of an H x W image at `resolution` (0: the input size).
     pub fn grid(&self, h: i64, w: i64, resolution: i64) -> Result<ProcessingGrid> {
         let f = self.latent_factor();
-        let (resized, padding) = processing_size(h, w, resolution, f)?;
+        let grid = processing_grid(h, w, resolution, 0, f)?;
         Ok(ProcessingGrid {
-            resized,
-            padding,
-            latent: ((resized.0 + padding.0) / f, (resized.1 + padding.1) / f),
+            latent: (grid.latent.0 / f, grid.latent.1 / f),
+            ..grid
         })
     }
 
@@ -247,8 +246,8 @@ impl Marigold {
     ) -> Result<(Tensor, ProcessingGrid)> {
         let (n, h, w) = check_images(images)?;
         let grid = self.grid(h, w, resolution)?;
-        let x = to_network_input(images, self.device, grid.resized, self.latent_factor())?
-            .to_kind(self.kind);
+        let x =
+            to_network_input(images, self.device, &grid, self.latent_factor())?.to_kind(self.kind);
         let scale = self.vae.model.config.scaling_factor;
         let batch = batch.max(1);
         let latents = tch::no_grad(|| {
@@ -378,7 +377,7 @@ impl Marigold {
         self.finish(decoded, grid, n, e, (h, w))
     }
 
-    /// From decoded maps [N * E * T, 3, H', W'] on the padded grid to the output: unpad, median
+    /// From decoded maps [N * E * T, 3, H', W'] on the padded grid to the output: crop, median
     /// over the ensemble (with its MAD), resize back to (h, w), on the CPU.
     pub fn finish(
         &self,
@@ -389,7 +388,7 @@ impl Marigold {
         (h, w): (i64, i64),
     ) -> Result<MarigoldOutput> {
         let t = self.targets.len() as i64;
-        let prediction = unpad(&decoded, grid.padding);
+        let prediction = grid.crop(&decoded);
         let (ph, pw) = grid.resized;
         let (prediction, uncertainty) = if e > 1 {
             let members = prediction.reshape([n, e, t, 3, ph, pw]);

@@ -21,7 +21,7 @@ use crate::error::{Error, Result};
 use crate::hub::ModelFiles;
 use crate::models::unet::{UNet2DConditionModel, UNetConfig};
 use crate::processing::{
-    check_images, processing_size, resize_bilinear, srgb_to_linear, to_network_input, unpad,
+    check_images, processing_grid, resize_bilinear, srgb_to_linear, to_network_input,
     ProcessingGrid,
 };
 use crate::schedulers::{DdimConfig, DdimScheduler};
@@ -113,6 +113,13 @@ pub fn zero_context(dim: i64, device: Device, kind: Kind) -> Tensor {
     Tensor::zeros([1, 1, dim], (kind, device))
 }
 
+/// Pixels of the processing grid replicated around the photo and cut off the prediction. The
+/// model denoises the outermost row and column of its grid badly: after ten steps they are
+/// saturated colour noise, a frame one processing pixel wide around every output (4 px of a
+/// 384 px map processed at 96 px). With the photo's edges repeated outwards that frame falls
+/// outside the image; it costs a fifth more pixels per step at 96 x 72.
+pub const EDGE_MARGIN: i64 = 4;
+
 /// Resizing factor the UNet needs (2 per downsampler).
 pub fn size_factor(cfg: &UNetConfig) -> i64 {
     1 << (cfg.block_out_channels.len() as i64 - 1)
@@ -176,20 +183,21 @@ impl PixelIid {
         self.device
     }
 
-    /// The processing grid of an H x W image at `resolution` (0: the input size).
-    /// Without a VAE the prediction is as large as the padded image.
+    /// The processing grid of an H x W image at `resolution` (0: the input size), with the
+    /// [`EDGE_MARGIN`]. Without a VAE the prediction is as large as the padded image.
     pub fn grid(&self, h: i64, w: i64, resolution: i64) -> Result<ProcessingGrid> {
-        let (resized, padding) =
-            processing_size(h, w, resolution, size_factor(&self.unet.model.config))?;
-        Ok(ProcessingGrid {
-            resized,
-            padding,
-            latent: (resized.0 + padding.0, resized.1 + padding.1),
-        })
+        processing_grid(
+            h,
+            w,
+            resolution,
+            EDGE_MARGIN,
+            size_factor(&self.unet.model.config),
+        )
     }
 
     /// `images` [N, 3, H, W] in [0, 1] (sRGB) on the processing grid: [-1, 1], resized
-    /// (antialiased) so the longer side is `resolution`, padded by replication.
+    /// (antialiased) so the longer side is `resolution`, framed by the margin and padded, both
+    /// by replication.
     pub fn image_input(
         &self,
         images: &Tensor,
@@ -198,7 +206,7 @@ impl PixelIid {
         let (_, h, w) = check_images(images)?;
         let grid = self.grid(h, w, resolution)?;
         let f = size_factor(&self.unet.model.config);
-        let x = to_network_input(images, self.device, grid.resized, f)?;
+        let x = to_network_input(images, self.device, &grid, f)?;
         Ok((x.to_kind(self.kind), grid))
     }
 
@@ -247,7 +255,7 @@ impl PixelIid {
         grid: ProcessingGrid,
         (h, w): (i64, i64),
     ) -> Result<Tensor> {
-        let x = unpad(decoded, grid.padding);
+        let x = grid.crop(decoded);
         let x = if grid.resized != (h, w) {
             resize_bilinear(&x, h, w)?
         } else {

@@ -304,6 +304,7 @@ impl RgbX {
         }
         Ok(ProcessingGrid {
             resized,
+            margin: 0,
             padding: (0, 0),
             latent: (resized.0 / f, resized.1 / f),
         })

@@ -66,12 +66,12 @@ pub struct GuideArgs {
     /// The latent update.
     #[arg(long, value_enum, default_value = "adam")]
     pub optimizer: Optimizer,
-    /// Learning rate (default: the paper's, 50 for Marigold and 10 for RGB<->X; 0.01 for the
+    /// Learning rate (default: the paper's, 50 for Marigold and 10 for RGB<->X; 0.02 for the
     /// pixel model, chosen on the validation scenes).
     #[arg(long)]
     pub lr: Option<f64>,
     /// Share of the steps left unguided at the start (default: the paper's 0.2, guidance on the
-    /// last 80 %; the pixel model's own choice for it).
+    /// last 80 %; 0.5 for the pixel model, chosen on the validation scenes).
     #[arg(long)]
     pub guide_from: Option<f64>,
     /// Backpropagate through the UNet (true) or treat its output as a constant (false).

@@ -40,8 +40,9 @@ pub struct ModelArgs {
     /// Initial noise from a safetensors file instead: one tensor per view named by its image
     /// stem on the processing grid's latent size - Marigold [8, h/8, w/8] (or [E, 8, h/8, w/8]
     /// with --ensemble E), RGB<->X [5, 4, h/8, w/8] (one per modality in the order albedo,
-    /// normal, roughness, metallic, irradiance) - or a single tensor `noise` [S, ...] in sorted
-    /// image order.
+    /// normal, roughness, metallic, irradiance), the pixel model [5, h + 8, w + 8] (its grid
+    /// has a 4-pixel margin; then padded to a multiple of 4) - or a single tensor `noise`
+    /// [S, ...] in sorted image order.
     #[arg(long, value_name = "FILE")]
     pub noise: Option<PathBuf>,
     /// cpu, cuda, cuda:N or auto.
