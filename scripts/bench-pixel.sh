@@ -13,7 +13,7 @@
 #                                               # per view, both passes) into
 #                                               # docs/bench/pixel/ensemble<E>/
 #   bash scripts/bench-pixel.sh ablations       # tabletop, perturbed geometry, V = 8, k = 5,
-#                                               # then the whole tabletop benchmark at lr 0.01
+#                                               # one change each against lr 0.05 from 0.2
 #
 # Run it on a quiet machine: libtorch's threads and a second heavy process slow each other down
 # many times over on 2 cores.
@@ -26,6 +26,10 @@ out=docs/bench/pixel
 mkdir -p "$out"
 what=${1:-all}
 [ $# -gt 0 ] && shift
+if [ "$what" = ensemble ]; then
+  e=${1:?bench-pixel.sh ensemble E [SCENES]: give the ensemble size}
+  shift
+fi
 scenes=${*:-tabletop room courtyard}
 
 if [ "$what" = all ] || [ "$what" = main ]; then
@@ -35,9 +39,7 @@ if [ "$what" = all ] || [ "$what" = main ]; then
   done
 fi
 if [ "$what" = ensemble ]; then
-  e=${1:?bench-pixel.sh ensemble E [SCENES]: give the ensemble size}
-  shift
-  for scene in ${*:-tabletop room courtyard}; do
+  for scene in $scenes; do
     "$geoid" -q bench consistency --scene "data/scenes/$scene" --model pixel --device cpu \
       --ensemble "$e" --out "$out/ensemble$e/$scene"
   done

@@ -8,8 +8,8 @@ the target, [build-dependencies] for those of build scripts and proc macros).
     python3 scripts/check-features.py
 
 The two builds are those of scripts/test.sh (its steps 1 and 2), whose package selections
-scripts/selections.sh defines for every script of CI (clippy's check builds are apart). Reads `cargo tree` only (no
-compilation).
+scripts/selections.sh defines for every script of CI (clippy's check builds are apart). Reads
+`cargo tree` only (no compilation).
 """
 
 import subprocess

@@ -71,18 +71,6 @@ pub fn resize_bilinear(x: &Tensor, h: i64, w: i64) -> Result<Tensor> {
     Ok(x.f_upsample_bilinear2d([h, w], false, None, None)?)
 }
 
-/// Pads right and bottom by edge replication to multiples of `align`; returns the padded
-/// tensor and the (bottom, right) amounts.
-pub fn pad_to_multiple(x: &Tensor, align: i64) -> Result<(Tensor, (i64, i64))> {
-    let s = x.size();
-    let (h, w) = (s[s.len() - 2], s[s.len() - 1]);
-    let (ph, pw) = ((align - h % align) % align, (align - w % align) % align);
-    if ph == 0 && pw == 0 {
-        return Ok((x.shallow_clone(), (0, 0)));
-    }
-    Ok((x.f_replication_pad2d([0, pw, 0, ph])?, (ph, pw)))
-}
-
 /// The grid an H x W image is processed on: resized so the longer side is `resolution` (0
 /// keeps the size), `margin` pixels added on every side, then padded (bottom, right) to a
 /// multiple of `factor`. `latent` is the padded size (divide it by a VAE's factor).
@@ -112,13 +100,12 @@ pub fn processing_grid(
 }
 
 /// `images` [N, 3, H, W] in [0, 1] on `device` as the networks take them on `grid`: [-1, 1],
-/// resized (antialiased) to `grid.resized`, the margin and then the padding to a multiple of
-/// `factor` added by replication, f32.
+/// resized (antialiased) to `grid.resized`, the grid's margin on every side and its padding
+/// (bottom, right) added by edge replication, f32.
 pub fn to_network_input(
     images: &Tensor,
     device: tch::Device,
     grid: &ProcessingGrid,
-    factor: i64,
 ) -> Result<Tensor> {
     let s = images.size();
     let resized = grid.resized;
@@ -128,13 +115,11 @@ pub fn to_network_input(
     } else {
         x
     };
-    let m = grid.margin;
-    let x = if m > 0 {
-        x.f_replication_pad2d([m, m, m, m])?
-    } else {
-        x
-    };
-    Ok(pad_to_multiple(&x, factor)?.0)
+    let (m, (ph, pw)) = (grid.margin, grid.padding);
+    if m == 0 && ph == 0 && pw == 0 {
+        return Ok(x);
+    }
+    Ok(x.f_replication_pad2d([m, m + pw, m, m + ph])?)
 }
 
 /// sRGB decoding (IEC 61966-2-1) of values in [0, 1], differentiable.
@@ -167,7 +152,7 @@ mod tests {
         assert_eq!(grid.latent, (4, 8));
         let image = Tensor::arange(6, (Kind::Float, Device::Cpu)).reshape([1, 1, 2, 3]) / 5.0;
         let image = image.repeat([1, 3, 1, 1]);
-        let x = to_network_input(&image, Device::Cpu, &grid, 4).unwrap();
+        let x = to_network_input(&image, Device::Cpu, &grid).unwrap();
         assert_eq!(x.size(), [1, 3, 4, 8]);
         let at = |r: i64, c: i64| f64::try_from(x.get(0).get(0).get(r).get(c)).unwrap();
         // Network values are 2 p - 1 of pixel p / 5: the top-left corner repeats pixel 0
@@ -190,12 +175,17 @@ mod tests {
 
     #[test]
     fn padding_replicates_the_last_row_and_column() {
-        let x = Tensor::arange(6, (Kind::Float, Device::Cpu)).reshape([1, 1, 2, 3]);
-        let (p, pad) = pad_to_multiple(&x, 4).unwrap();
-        assert_eq!(pad, (2, 1));
-        assert_eq!(p.size(), [1, 1, 4, 4]);
-        // Bottom-right corner is the last pixel (5); the padded column repeats column 2.
-        assert_eq!(f64::try_from(p.get(0).get(0).get(3).get(3)).unwrap(), 5.0);
-        assert_eq!(f64::try_from(p.get(0).get(0).get(0).get(3)).unwrap(), 2.0);
+        // A 2 x 3 image without a margin, padded to a multiple of 4: 2 rows and 1 column.
+        let grid = processing_grid(2, 3, 0, 0, 4).unwrap();
+        assert_eq!((grid.padding, grid.latent), ((2, 1), (4, 4)));
+        let image = Tensor::arange(6, (Kind::Float, Device::Cpu)).reshape([1, 1, 2, 3]) / 5.0;
+        let p = to_network_input(&image.repeat([1, 3, 1, 1]), Device::Cpu, &grid).unwrap();
+        assert_eq!(p.size(), [1, 3, 4, 4]);
+        // Bottom-right corner is the last pixel (5 -> 1); the padded column repeats column 2
+        // (2 -> 2 * 0.4 - 1).
+        assert_eq!(f64::try_from(p.get(0).get(0).get(3).get(3)).unwrap(), 1.0);
+        let top_right = f64::try_from(p.get(0).get(0).get(0).get(3)).unwrap();
+        assert!((top_right - (2.0 * 0.4 - 1.0)).abs() < 1e-6, "{top_right}");
+        assert_eq!(grid.crop(&p).size(), [1, 3, 2, 3]);
     }
 }

@@ -246,8 +246,7 @@ impl Marigold {
     ) -> Result<(Tensor, ProcessingGrid)> {
         let (n, h, w) = check_images(images)?;
         let grid = self.grid(h, w, resolution)?;
-        let x =
-            to_network_input(images, self.device, &grid, self.latent_factor())?.to_kind(self.kind);
+        let x = to_network_input(images, self.device, &grid)?.to_kind(self.kind);
         let scale = self.vae.model.config.scaling_factor;
         let batch = batch.max(1);
         let latents = tch::no_grad(|| {

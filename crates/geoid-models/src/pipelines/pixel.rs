@@ -205,8 +205,7 @@ impl PixelIid {
     ) -> Result<(Tensor, ProcessingGrid)> {
         let (_, h, w) = check_images(images)?;
         let grid = self.grid(h, w, resolution)?;
-        let f = size_factor(&self.unet.model.config);
-        let x = to_network_input(images, self.device, &grid, f)?;
+        let x = to_network_input(images, self.device, &grid)?;
         Ok((x.to_kind(self.kind), grid))
     }
 
