@@ -54,17 +54,19 @@ fi
 
 # Table 3: one change each against the defaults (median, outlier rejection with k = 3, Adam,
 # guidance on the last 80 % of the steps) at lr 0.05 and the median, the model's defaults when
-# they were made, spelled out: `defaults` is lr 0.05 from 0.2, and today's defaults (lr 0.02 on
-# the last half, the mean, chosen in docs/bench/pixel/tuning-margin.md) are the main run.
+# they were made, spelled out: `defaults` is lr 0.05 from 0.2 at noise scale 1, and today's
+# defaults (lr 0.02 on the last half, the mean, noise scale 0.9, chosen in
+# docs/bench/pixel/tuning-margin.md) are the main run.
 ablate() {
   local name=$1
   shift
-  local lr=(--lr 0.05) est=(--estimator median) from=(--guide-from 0.2)
+  local lr=(--lr 0.05) est=(--estimator median) from=(--guide-from 0.2) noise=(--noise-scale 1)
   [[ " $* " == *" --lr "* ]] && lr=()
   [[ " $* " == *" --estimator "* ]] && est=()
   [[ " $* " == *" --guide-from "* ]] && from=()
+  [[ " $* " == *" --noise-scale "* ]] && noise=()
   "$geoid" -q bench consistency --scene data/scenes/tabletop --model pixel --device cpu \
-    --geometry perturbed --views 8 --subsets 5 --out "$out/ablations/$name" "${lr[@]}" "${est[@]}" "${from[@]}" "$@" > /dev/null
+    --geometry perturbed --views 8 --subsets 5 --out "$out/ablations/$name" "${lr[@]}" "${est[@]}" "${from[@]}" "${noise[@]}" "$@" > /dev/null
   echo "$name $*"
 }
 [ "$what" = main ] || [ "$what" = median ] && exit 0

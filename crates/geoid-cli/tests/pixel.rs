@@ -144,7 +144,33 @@ fn train_writes_a_model_that_predict_loads() {
             .unwrap();
     assert_eq!(summary["steps"], 2);
     assert_eq!(summary["processing_resolution"], 16);
+    // Untuned: it samples as trained.
+    assert_eq!(summary["noise_scale"], 1.0);
     assert!(preds.join("a/albedo.exr").is_file());
+
+    // A folder that names an impossible noise scale is refused, naming the file.
+    let index = model.join("model_index.json");
+    let mut fields: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&index).unwrap()).unwrap();
+    fields["default_noise_scale"] = serde_json::json!(0.0);
+    std::fs::write(&index, fields.to_string()).unwrap();
+    let msg = err(&[
+        "predict",
+        "--images",
+        images.to_str().unwrap(),
+        "--out",
+        dir.path().join("p0").to_str().unwrap(),
+        "--model",
+        "pixel",
+        "--weights",
+        model.to_str().unwrap(),
+        "--device",
+        "cpu",
+    ]);
+    assert!(
+        msg.contains("model_index.json") && msg.contains("default_noise_scale 0"),
+        "{msg}"
+    );
 
     // Bad input is named.
     let empty = dir.path().join("empty");
@@ -266,4 +292,12 @@ fn demo_and_bench_run_the_embedded_model_on_a_scene() {
     let unguided = |r: &serde_json::Value| r["rows"][0]["input_mad"]["mean"].as_f64().unwrap();
     assert_ne!(unguided(&ens), unguided(&report));
     assert_ne!(albedo(&ens), albedo(&report));
+
+    // The embedded model samples at its folder's noise scale; --noise-scale 1 samples as it
+    // was trained, from other starting points in both passes.
+    assert_eq!(report["model"]["noise_scale"], 0.9);
+    let full = bench("bench-full-noise", &["--noise-scale", "1"]);
+    assert_eq!(full["model"]["noise_scale"], 1.0);
+    assert_ne!(unguided(&full), unguided(&report));
+    assert_ne!(albedo(&full), albedo(&report));
 }

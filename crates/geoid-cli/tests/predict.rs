@@ -175,12 +175,20 @@ fn noise_from_a_file_reproduces_the_seeded_run() {
             )
         })
         .collect();
-    let mut w = SafetensorsWriter::new();
-    for (n, s, v) in &data {
-        w.add(n, s, TensorData::F32(v));
-    }
-    let noise = d.join("noise.safetensors");
-    w.write(&noise).unwrap();
+    let write_noise = |name: &str, factor: f32| {
+        let scaled: Vec<Vec<f32>> = data
+            .iter()
+            .map(|(_, _, v)| v.iter().map(|x| x * factor).collect())
+            .collect();
+        let mut w = SafetensorsWriter::new();
+        for ((n, s, _), v) in data.iter().zip(&scaled) {
+            w.add(n, s, TensorData::F32(v));
+        }
+        let path = d.join(name);
+        w.write(&path).unwrap();
+        path
+    };
+    let noise = write_noise("noise.safetensors", 1.0);
     let (seeded_out, file_out) = (d.join("seeded"), d.join("file"));
     ok(&predict_args(
         m,
@@ -195,6 +203,32 @@ fn noise_from_a_file_reproduces_the_seeded_run() {
         &["--noise", noise.to_str().unwrap()],
     ));
     assert_eq!(albedo(&seeded_out), albedo(&file_out));
+    // --noise-scale multiplies the drawn noise: the seeded run at 0.5 is the run from a file
+    // of half the noise (x 0.5 is exact in floats), and not the unscaled run.
+    let (half_out, half_file_out) = (d.join("half"), d.join("half-file"));
+    ok(&predict_args(
+        m,
+        i,
+        half_out.to_str().unwrap(),
+        &["--seed", "9", "--noise-scale", "0.5"],
+    ));
+    let half = write_noise("half.safetensors", 0.5);
+    ok(&predict_args(
+        m,
+        i,
+        half_file_out.to_str().unwrap(),
+        &["--noise", half.to_str().unwrap()],
+    ));
+    assert_eq!(albedo(&half_out), albedo(&half_file_out));
+    assert_ne!(albedo(&half_out), albedo(&seeded_out));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(half_out.join("predict.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["noise_scale"], 0.5);
+    for bad in ["--noise-scale=0", "--noise-scale=-1", "--noise-scale=nan"] {
+        let msg = err(&predict_args(m, i, d.join("x").to_str().unwrap(), &[bad]));
+        assert!(msg.contains("must be a positive number"), "{bad}: {msg}");
+    }
     // Mixed sizes: the folder form only (predictions.safetensors holds one grid).
     assert!(!seeded_out.join("predictions.safetensors").exists());
     assert_eq!(

@@ -34,6 +34,7 @@ struct ModelRun {
     resolution: i64,
     noise_seed: u64,
     ensemble: usize,
+    noise_scale: f64,
     optimizer: String,
     lr: f64,
     guide_from: f64,
@@ -77,11 +78,13 @@ impl Runner {
                     .with_context(|| format!("the scene has no image of view {}", v.name))
             })
             .collect::<Result<Vec<_>>>()?;
+        crate::predictor::check_noise_scale(a.noise_scale)?;
         let steps = a.steps.unwrap_or(kind.paper_steps());
         let opts = PredictorOptions {
             steps: Some(steps),
             resolution: Some(a.resolution.unwrap_or(kind.paper_resolution())),
             ensemble: a.ensemble,
+            noise_scale: a.noise_scale,
             batch_size: 1,
             aovs: Vec::new(),
         };
@@ -156,6 +159,7 @@ impl SceneModel for Runner {
             resolution: self.opts.resolution.unwrap_or_default(),
             noise_seed: self.noise_seed,
             ensemble: self.opts.ensemble,
+            noise_scale: self.model.noise_scale(&self.opts),
             optimizer: format!("{:?}", self.guidance.optimizer),
             lr: self.guidance.lr,
             guide_from: self.guidance.guide_from,

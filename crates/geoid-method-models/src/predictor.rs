@@ -66,6 +66,14 @@ pub trait Model {
     ) -> Result<Fingerprint>;
 }
 
+/// A factor on the initial noise asked for must be a positive number.
+pub(crate) fn check_noise_scale(scale: Option<f64>) -> Result<()> {
+    if let Some(s) = scale.filter(|s| !(s.is_finite() && *s > 0.0)) {
+        bail!("--noise-scale {s}: the factor on the initial noise must be a positive number (1 samples as the model was trained)");
+    }
+    Ok(())
+}
+
 impl Model for ModelSettings {
     /// The predictor asked for.
     fn kind(&self) -> PredictorKind {
@@ -125,10 +133,12 @@ impl Model for ModelSettings {
         if steps == Some(0) {
             bail!("--steps 0: a pass needs at least one DDIM step");
         }
+        check_noise_scale(self.noise_scale)?;
         Ok(PredictorOptions {
             steps,
             resolution,
             ensemble: self.ensemble,
+            noise_scale: self.noise_scale,
             batch_size,
             aovs,
         })
@@ -194,6 +204,10 @@ impl Model for ModelSettings {
         // Only where it is not 1, so that runs from before the option keep their stages.
         if opts.ensemble > 1 {
             fp.str(&format!("ensemble {}", opts.ensemble));
+        }
+        // The model's own scale is in its fingerprinted files.
+        if let Some(s) = opts.noise_scale {
+            fp.str(&format!("noise scale {s}"));
         }
         if let Some(n) = &self.noise {
             fp.path(n)?;

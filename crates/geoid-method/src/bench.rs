@@ -63,6 +63,8 @@ pub struct ModelBench {
     pub noise_seed: u64,
     /// Samples per view in both passes, combined by the per-pixel median.
     pub ensemble: usize,
+    /// Factor on the initial noise of both passes; `None`: the model's own.
+    pub noise_scale: Option<f64>,
     /// cpu, cuda, cuda:N or auto.
     pub device: String,
     /// The guided pass.

@@ -119,7 +119,7 @@ impl Default for VggtSettings {
 }
 
 /// The predictor and how it runs (shared by the unguided and the guided pass).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ModelSettings {
     /// The predictor.
@@ -147,6 +147,9 @@ pub struct ModelSettings {
     /// Samples per view, combined by the per-pixel median (Marigold and the pixel model), in
     /// the unguided and the guided pass alike.
     pub ensemble: usize,
+    /// Factor on the initial noise of both passes; `None`: the model's own (1, or what the
+    /// pixel model's folder names).
+    pub noise_scale: Option<f64>,
 }
 
 impl Default for ModelSettings {
@@ -164,6 +167,7 @@ impl Default for ModelSettings {
             precision: "f32".into(),
             png_bits: 16,
             ensemble: 1,
+            noise_scale: None,
         }
     }
 }

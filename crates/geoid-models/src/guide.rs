@@ -145,8 +145,8 @@ pub fn guide(
         let device = prepared.condition.device();
         let all = view_targets(consensus, vi, &prepared.grid, device)?;
         let shape = noise_shape(model, prepared.grid.latent);
-        let drawn = [noise
-            .draw(&img.name, model.noise_draws(members), &shape)?
+        let drawn = [run
+            .scaled(noise.draw(&img.name, model.noise_draws(members), &shape)?)
             .to_device(device)];
         // Every member is guided by the view's targets, beside its own copy of the photo.
         let condition = prepared

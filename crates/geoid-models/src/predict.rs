@@ -131,6 +131,7 @@ pub(crate) struct Run {
     pub(crate) scheduler: crate::schedulers::DdimScheduler,
     pub(crate) resolution: i64,
     pub(crate) batch: usize,
+    pub(crate) noise_scale: f64,
 }
 
 impl Run {
@@ -140,7 +141,17 @@ impl Run {
             scheduler: model.scheduler(opts.steps.unwrap_or(model.default_steps()))?,
             resolution: opts.resolution.unwrap_or(model.default_resolution()),
             batch: opts.batch_size.max(1),
+            noise_scale: opts.noise_scale.unwrap_or(model.default_noise_scale()),
         })
+    }
+
+    /// A view's drawn noise [draws, C, h, w] at the run's scale.
+    pub(crate) fn scaled(&self, drawn: Tensor) -> Tensor {
+        if self.noise_scale == 1.0 {
+            drawn
+        } else {
+            drawn * self.noise_scale
+        }
     }
 
     /// Every output of every pass, in pass order.
@@ -175,7 +186,10 @@ pub fn predict(
         let shape = noise_shape(model, prepared.grid.latent);
         let drawn = range
             .clone()
-            .map(|k| noise.draw(&images[k].name, model.noise_draws(members), &shape))
+            .map(|k| {
+                let drawn = noise.draw(&images[k].name, model.noise_draws(members), &shape)?;
+                Ok(run.scaled(drawn))
+            })
             .collect::<Result<Vec<_>>>()?;
         for pass in &run.passes {
             let x = tch::no_grad(|| {

@@ -62,6 +62,10 @@ pub struct ConsistencyBench {
     /// pixel model).
     #[arg(long, value_name = "E", default_value_t = 1, requires = "model", value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]
     pub ensemble: usize,
+    /// Factor on the initial noise of both passes (default: the model's own; the embedded
+    /// pixel model's is 0.9).
+    #[arg(long, value_name = "S", requires = "model")]
+    pub noise_scale: Option<f64>,
     /// cpu, cuda, cuda:N or auto.
     #[arg(long, default_value = "auto")]
     pub device: String,
@@ -100,6 +104,7 @@ impl ConsistencyBench {
                 resolution: self.resolution,
                 noise_seed: self.noise_seed,
                 ensemble: self.ensemble,
+                noise_scale: self.noise_scale,
                 device: self.device.clone(),
                 guide: GuideSettings::from(&self.guide),
             }),

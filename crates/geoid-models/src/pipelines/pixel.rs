@@ -79,6 +79,15 @@ pub struct PixelIndex {
     pub default_denoising_steps: usize,
     /// Longer side of the processing grid by default (the training renders' scale).
     pub default_processing_resolution: i64,
+    /// Factor on the initial noise by default (absent: 1). A small model's samples scatter
+    /// widely about its mean prediction, which is the more accurate map; a scale below 1
+    /// draws them nearer to it while keeping every step for guidance to act on.
+    #[serde(default = "unit_noise_scale")]
+    pub default_noise_scale: f64,
+}
+
+fn unit_noise_scale() -> f64 {
+    1.0
 }
 
 /// A loaded pixel-space intrinsic model.
@@ -91,6 +100,8 @@ pub struct PixelIid {
     pub default_steps: usize,
     /// The model's default processing resolution.
     pub default_resolution: i64,
+    /// The model's default factor on the initial noise.
+    pub default_noise_scale: f64,
     /// Where it was loaded from.
     pub root: PathBuf,
     device: Device,
@@ -141,6 +152,15 @@ impl PixelIid {
             ));
         }
         let index: PixelIndex = crate::config::parse_config(&index_path, raw)?;
+        if !(index.default_noise_scale.is_finite() && index.default_noise_scale > 0.0) {
+            return Err(Error::format(
+                &index_path,
+                format!(
+                    "default_noise_scale {}: the factor on the initial noise must be a positive number (1 samples as trained)",
+                    index.default_noise_scale
+                ),
+            ));
+        }
         let unet = components::unet(&root.join("unet"), None, device, precision)?;
         let cfg = &unet.model.config;
         if cfg.in_channels != IMAGE_CHANNELS + PREDICTION_CHANNELS
@@ -167,6 +187,7 @@ impl PixelIid {
             context: zero_context(dim, device, precision.kind()),
             default_steps: index.default_denoising_steps,
             default_resolution: index.default_processing_resolution,
+            default_noise_scale: index.default_noise_scale,
             root: root.to_path_buf(),
             device,
             kind: precision.kind(),
@@ -381,5 +402,15 @@ mod tests {
         );
         assert_eq!(f32::try_from(maps[1].flatten(0, -1).get(0)).unwrap(), 0.5);
         assert_eq!(f32::try_from(maps[2].flatten(0, -1).get(0)).unwrap(), 0.0);
+    }
+
+    #[test]
+    fn a_folder_without_a_noise_scale_samples_as_trained() {
+        let older = r#"{"_class_name": "GeoidPixelIntrinsicsPipeline",
+            "default_denoising_steps": 10, "default_processing_resolution": 96}"#;
+        let index: PixelIndex = serde_json::from_str(older).unwrap();
+        assert_eq!(index.default_noise_scale, 1.0);
+        let embedded: PixelIndex = serde_json::from_slice(EMBEDDED[0].1).unwrap();
+        assert_eq!(embedded.default_noise_scale, 0.9);
     }
 }

@@ -83,6 +83,11 @@ impl Predictor {
         opts.resolution.unwrap_or(self.model.default_resolution())
     }
 
+    /// The factor on the initial noise `opts` asks for, or the model's default.
+    pub fn noise_scale(&self, opts: &PredictorOptions) -> f64 {
+        opts.noise_scale.unwrap_or(self.model.default_noise_scale())
+    }
+
     /// The unguided predictions of every image, calling `progress` after each view.
     pub fn predict(
         &self,

@@ -25,6 +25,9 @@ pub struct PredictorOptions {
     pub resolution: Option<i64>,
     /// Samples per image (Marigold and the pixel model), combined by the per-pixel median.
     pub ensemble: usize,
+    /// Factor on the initial noise of both passes (the sampler's temperature): below 1 a
+    /// sample lies nearer the model's mean prediction.
+    pub noise_scale: Option<f64>,
     /// Views (x ensemble members) through the UNet at once.
     pub batch_size: usize,
     /// RGB<->X's AOVs (Marigold always predicts albedo, roughness and metallicity).
@@ -115,6 +118,11 @@ pub trait IntrinsicModel: Debug {
     fn default_steps(&self) -> usize;
     /// Processing resolution when none is asked for.
     fn default_resolution(&self) -> i64;
+    /// Factor on the initial noise when none is asked for: 1, the distribution the model was
+    /// trained to denoise, unless its folder names the scale its sampler was tuned at.
+    fn default_noise_scale(&self) -> f64 {
+        1.0
+    }
     /// A fresh scheduler set to `steps` steps.
     fn scheduler(&self, steps: usize) -> Result<DdimScheduler>;
     /// The passes every view runs under `opts`; an error names an option this model does not

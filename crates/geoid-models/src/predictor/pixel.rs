@@ -67,6 +67,10 @@ impl IntrinsicModel for PixelIid {
         self.default_resolution
     }
 
+    fn default_noise_scale(&self) -> f64 {
+        self.default_noise_scale
+    }
+
     fn scheduler(&self, steps: usize) -> Result<DdimScheduler> {
         PixelIid::scheduler(self, steps)
     }

@@ -214,6 +214,8 @@ pub fn write_model(out: &Path, ema: &nn::VarStore, cfg: &TrainConfig) -> Result<
         class_name: PIXEL_CLASS.into(),
         default_denoising_steps: cfg.default_steps,
         default_processing_resolution: cfg.default_resolution,
+        // A freshly trained model samples as trained until its scale is tuned.
+        default_noise_scale: 1.0,
     };
     write(&out.join("model_index.json"), json(&index)?)?;
     write(

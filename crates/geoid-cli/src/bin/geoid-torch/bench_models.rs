@@ -223,6 +223,7 @@ pub fn guidance(a: GuidanceBench) -> Result<()> {
         steps: Some(steps),
         resolution: Some(a.size),
         ensemble: 1,
+        noise_scale: None,
         batch_size: 1,
         aovs: vec![Aov::Albedo],
     };

@@ -58,6 +58,12 @@ pub struct ModelArgs {
     /// and the pixel model; guide and run guide every sample). Costs E times the sampling.
     #[arg(long, value_name = "E", default_value_t = 1, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]
     pub ensemble: usize,
+    /// Factor on the initial noise of both passes: the sampler's temperature. Below 1 each
+    /// sample lies nearer the model's mean prediction, the more accurate map when a model's
+    /// samples scatter widely (default: the model's own - 1 for Marigold and RGB<->X, 0.9 for
+    /// the embedded pixel model, chosen on the validation scenes).
+    #[arg(long, value_name = "S")]
+    pub noise_scale: Option<f64>,
 }
 
 impl From<&ModelArgs> for ModelSettings {
@@ -75,6 +81,7 @@ impl From<&ModelArgs> for ModelSettings {
             precision: a.precision.clone(),
             png_bits: a.png_bits,
             ensemble: a.ensemble,
+            noise_scale: a.noise_scale,
         }
     }
 }
