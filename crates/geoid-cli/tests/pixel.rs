@@ -124,21 +124,24 @@ fn train_writes_a_model_that_predict_loads() {
     let images = dir.path().join("images");
     std::fs::create_dir_all(&images).unwrap();
     std::fs::copy(data.join("s00000/0.png"), images.join("a.png")).unwrap();
+    let predict = |out: &str, extra: &[&str]| -> Vec<String> {
+        let base = ["predict", "--images", images.to_str().unwrap(), "--out"];
+        let mut args: Vec<String> = base.iter().map(|s| s.to_string()).collect();
+        let out = dir.path().join(out);
+        args.push(out.to_str().unwrap().to_string());
+        args.extend(
+            ["--model", "pixel"]
+                .iter()
+                .chain(extra)
+                .map(|s| s.to_string()),
+        );
+        args
+    };
+    let run_ok = |args: Vec<String>| ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let run_err = |args: Vec<String>| err(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let trained = ["--weights", model.to_str().unwrap(), "--device", "cpu"];
+    run_ok(predict("preds", &trained));
     let preds = dir.path().join("preds");
-    ok(&[
-        "-q",
-        "predict",
-        "--images",
-        images.to_str().unwrap(),
-        "--out",
-        preds.to_str().unwrap(),
-        "--model",
-        "pixel",
-        "--weights",
-        model.to_str().unwrap(),
-        "--device",
-        "cpu",
-    ]);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(preds.join("predict.json")).unwrap())
             .unwrap();
@@ -154,19 +157,7 @@ fn train_writes_a_model_that_predict_loads() {
         serde_json::from_str(&std::fs::read_to_string(&index).unwrap()).unwrap();
     fields["default_noise_scale"] = serde_json::json!(0.0);
     std::fs::write(&index, fields.to_string()).unwrap();
-    let msg = err(&[
-        "predict",
-        "--images",
-        images.to_str().unwrap(),
-        "--out",
-        dir.path().join("p0").to_str().unwrap(),
-        "--model",
-        "pixel",
-        "--weights",
-        model.to_str().unwrap(),
-        "--device",
-        "cpu",
-    ]);
+    let msg = run_err(predict("p0", &trained));
     assert!(
         msg.contains("model_index.json") && msg.contains("default_noise_scale 0"),
         "{msg}"
@@ -183,17 +174,7 @@ fn train_writes_a_model_that_predict_loads() {
         dir.path().join("m2").to_str().unwrap(),
     ]);
     assert!(msg.contains("no finished scenes"), "{msg}");
-    let msg = err(&[
-        "predict",
-        "--images",
-        images.to_str().unwrap(),
-        "--out",
-        dir.path().join("p2").to_str().unwrap(),
-        "--model",
-        "pixel",
-        "--modalities",
-        "albedo",
-    ]);
+    let msg = run_err(predict("p2", &["--modalities", "albedo"]));
     assert!(msg.contains("--modalities is RGB<->X's"), "{msg}");
 }
 
