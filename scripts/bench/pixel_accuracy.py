@@ -7,7 +7,9 @@ brightness / white-balance bias, which no single photo can pin down) and the cor
 luminance; for roughness and metallicity, the RMSE beside those of constant predictions (the
 scene's true mean, and zero for metallicity) and the correlation with the truth. A map that
 is uncorrelated with the truth and no better than a constant has learned nothing that
-guidance could make consistent in a useful way.
+guidance could make consistent in a useful way. Albedo has two such yardsticks beside it: the
+photo itself taken as albedo (sRGB-decoded: no model at all, the shading left in) and the
+scene's mean true albedo everywhere (an oracle constant, which no predictor is given).
 
     python3 -m pip install numpy pillow OpenEXR safetensors
     geoid predict --model pixel --images data/scenes/room/images --out /tmp/room-pred
@@ -53,6 +55,7 @@ def gathered(scene, pred_dir):
     pred_file = os.path.join(pred_dir, "predictions.safetensors")
     pred = load_file(pred_file)
     out = {m: ([], []) for m in ("albedo", "roughness", "metallic")}
+    photos = []
     for i, name in enumerate(view_names(pred_file)):
         surface = np.asarray(Image.open(os.path.join(scene, "depth", f"{name}.png"))) > 0
         gt = os.path.join(scene, "gt", name)
@@ -69,7 +72,17 @@ def gathered(scene, pred_dir):
                 )
             p.append(pred[m][i][surface].astype(np.float64))
             t.append(truth[m][surface])
-    return {m: (np.concatenate(p), np.concatenate(t)) for m, (p, t) in out.items()}
+        photo = np.asarray(Image.open(os.path.join(scene, "images", f"{name}.png")).convert("RGB"))
+        if photo.shape[:2] != surface.shape:
+            raise SystemExit(f"{name}: photo of {photo.shape[:2]}, depth of {surface.shape}")
+        photos.append(srgb_to_linear(photo[surface] / 255.0))
+    g = {m: (np.concatenate(p), np.concatenate(t)) for m, (p, t) in out.items()}
+    g["photo"] = np.concatenate(photos)
+    return g
+
+
+def srgb_to_linear(x):
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
 
 
 def psnr(a, b):
@@ -96,6 +109,8 @@ def row(scene, pred_dir):
         os.path.basename(os.path.normpath(scene)),
         f"{psnr(pa, ta):.2f}",
         f"{psnr(pa * gain, ta):.2f}",
+        f"{psnr(g['photo'], ta):.2f}",
+        f"{psnr(np.broadcast_to(ta.mean(0), ta.shape), ta):.2f}",
         " / ".join(f"{x:.2f}" for x in gain),
         f"{corr(pa.mean(1), ta.mean(1)):.2f}",
         f"{rmse(pr, tr):.3f}",
@@ -117,6 +132,8 @@ def main():
         "scene",
         "albedo PSNR",
         "after the best gain",
+        "photo as albedo",
+        "mean true albedo (oracle)",
         "gain R / G / B",
         "luminance corr.",
         "roughness RMSE",

@@ -96,10 +96,12 @@ def main(root):
 
 def full(dirs):
     """The benchmark's table for scene folders of consistency.json: absolute figures, unguided
-    -> guided, and whether the row meets the goal."""
+    -> guided, the input with the consensus written at its targets (what a guided pass that met
+    every target would score), and whether the row meets the goal."""
     print("| scene | geometry | V | albedo MAD in → guided | roughness MAD in → guided | metallic MAD in → guided "
-          "| albedo PSNR in → guided | roughness RMSE in → guided | metallic RMSE in → guided | goal |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
+          "| albedo PSNR in → guided | albedo PSNR written | roughness RMSE in → guided | roughness RMSE written "
+          "| metallic RMSE in → guided | goal |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     met = total = 0
     for d in dirs:
         for (scene, geometry, v), rows in sorted(rows_of(os.path.join(d, "consistency.json")).items(),
@@ -107,8 +109,14 @@ def full(dirs):
             def pair(m, a, b, digits):
                 return f"{rows[m][a]['mean']:.{digits}f} → {rows[m][b]['mean']:.{digits}f}"
             cells = [pair(m, "input_mad", "guided_mad", 4) for m in ("albedo", "roughness", "metallic")]
-            cells.append(pair("albedo", "input_quality", "guided_quality", 2))
-            cells += [pair(m, "input_quality", "guided_quality", 4) for m in ("roughness", "metallic")]
+            def written(m, digits):
+                # The input with the consensus written at its targets (reports before 2026-12-24
+                # do not have it).
+                w = rows[m].get("written_quality")
+                return f"{w['mean']:.{digits}f}" if w else "-"
+            cells += [pair("albedo", "input_quality", "guided_quality", 2), written("albedo", 2)]
+            cells += [pair("roughness", "input_quality", "guided_quality", 4), written("roughness", 4)]
+            cells.append(pair("metallic", "input_quality", "guided_quality", 4))
             ok = passes(figures(rows))
             met += ok
             total += 1

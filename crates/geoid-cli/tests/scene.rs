@@ -93,5 +93,23 @@ fn bench_consistency_scores_the_truth_as_consistent() {
         let err = row["consensus_error"]["mean"].as_f64().unwrap();
         // The truth agrees with itself up to texture inside a voxel (measured <= 0.005).
         assert!(input < 0.01 && err < 0.01, "{m}: MAD {input}, error {err}");
+        // Writing the consensus at its targets moves the true maps by that texture too: off
+        // the truth (albedo PSNR below the 100 dB that a perfect map is capped at, RMSE above
+        // 0), but close to it (measured 38.6-39.8 dB, RMSE 0.0016-0.0046).
+        let written = row["written_quality"]["mean"].as_f64().unwrap();
+        if m == "albedo" {
+            assert!(
+                (30.0..99.0).contains(&written),
+                "albedo written PSNR {written}"
+            );
+            let ssim = row["written_ssim"]["mean"].as_f64().unwrap();
+            assert!((0.95..1.0).contains(&ssim), "albedo written SSIM {ssim}");
+        } else {
+            assert!(
+                written > 0.0 && written < 0.01,
+                "{m}: written RMSE {written}"
+            );
+            assert!(row["written_ssim"].is_null(), "{m}");
+        }
     }
 }

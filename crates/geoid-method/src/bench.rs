@@ -111,6 +111,11 @@ struct SubsetResult {
     consensus_error: BTreeMap<String, ErrorScore>,
     /// Quality of the input predictions against the truth, over the subset's views.
     input_quality: Quality,
+    /// Quality of the input with the consensus written at its targets: what a guided pass
+    /// that met every target exactly would score, so the accuracy the consensus itself offers
+    /// (a guided score below it is accuracy the guidance gave away, one above it came from
+    /// the model).
+    written_quality: Quality,
     #[serde(skip_serializing_if = "Option::is_none")]
     guided_quality: Option<Quality>,
 }
@@ -154,9 +159,13 @@ struct Row {
     input_quality: Stat,
     #[serde(skip_serializing_if = "Option::is_none")]
     guided_quality: Option<Stat>,
+    /// Quality of the input with the consensus written at its targets.
+    written_quality: Stat,
     /// Albedo SSIM (albedo rows only).
     #[serde(skip_serializing_if = "Option::is_none")]
     input_ssim: Option<Stat>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    written_ssim: Option<Stat>,
     #[serde(skip_serializing_if = "Option::is_none")]
     guided_ssim: Option<Stat>,
 }
@@ -256,6 +265,7 @@ pub fn run(
         .transpose()?;
     let perturbation = a.perturbation.clone();
     let config = a.consensus.clone();
+    let scored = scene.scored_truth();
     let true_geo = scene.geometry();
     let perturbed = perturbation.apply(&true_geo)?;
     let geometries: Vec<(&'static str, &Geometry)> =
@@ -285,7 +295,14 @@ pub fn run(
                     (None, Some(g)) => Some(select_predictions(g, idx)),
                     (None, None) => None,
                 };
-                results.push(score(&c, &preds, guided_here.as_ref(), &scene, idx)?);
+                results.push(score(
+                    &c,
+                    &preds,
+                    guided_here.as_ref(),
+                    &scene,
+                    &scored,
+                    idx,
+                )?);
                 progress.step(&format!("{geo_name} geometry, {v} views"));
             }
             for m in Modality::ALL {
@@ -309,7 +326,9 @@ pub fn run(
                     guided_quality: has_guided.then(|| {
                         col(&|r| r.guided_quality.as_ref().and_then(|q| quality_of(q, m)))
                     }),
+                    written_quality: col(&|r| quality_of(&r.written_quality, m)),
                     input_ssim: albedo.then(|| col(&|r| r.input_quality.albedo_ssim)),
+                    written_ssim: albedo.then(|| col(&|r| r.written_quality.albedo_ssim)),
                     guided_ssim: (albedo && has_guided)
                         .then(|| col(&|r| r.guided_quality.as_ref().and_then(|q| q.albedo_ssim))),
                 });
@@ -337,20 +356,26 @@ fn score(
     preds: &Predictions,
     guided: Option<&Predictions>,
     scene: &Scene,
+    scored: &Predictions,
     idx: &[usize],
 ) -> Result<SubsetResult> {
+    // The consensus error reads the truth at voxel centres, all on surfaces (their bilinear
+    // taps may reach into the background, as they always have); quality scores the surface.
     let truth = select_predictions(&scene.truth, idx);
+    let scored = select_predictions(scored, idx);
+    let written = with_targets(c, preds)?;
     Ok(SubsetResult {
         views: idx.iter().map(|&i| scene.views[i].name.clone()).collect(),
         voxels: c.len(),
         input: consistency(c, preds, VoxelSet::Heldout)?,
-        written: consistency(c, &with_targets(c, preds)?, VoxelSet::Heldout)?,
+        written: consistency(c, &written, VoxelSet::Heldout)?,
         guided: guided
             .map(|g| consistency(c, g, VoxelSet::Heldout))
             .transpose()?,
         consensus_error: consensus_error(c, &truth)?,
-        input_quality: quality(preds, &truth)?,
-        guided_quality: guided.map(|g| quality(g, &truth)).transpose()?,
+        input_quality: quality(preds, &scored)?,
+        written_quality: quality(&written, &scored)?,
+        guided_quality: guided.map(|g| quality(g, &scored)).transpose()?,
     })
 }
 
@@ -358,22 +383,22 @@ fn score(
 pub fn markdown(r: &Report) -> String {
     let guided = r.rows.iter().any(|row| row.guided_mad.is_some());
     let mut s = format!(
-        "Scene `{}`, predictions: {}. Held-out MAD (mean +- std over subsets); consensus error = mean |s_v - truth| over voxels; quality against the truth over the subset's views: albedo PSNR (dB) and SSIM, roughness / metallic RMSE.\n\n",
+        "Scene `{}`, predictions: {}. Held-out MAD (mean +- std over subsets); consensus error = mean |s_v - truth| over voxels; quality against the truth over the subset's views: albedo PSNR (dB) and SSIM, roughness / metallic RMSE; written = the input with the consensus written at its targets.\n\n",
         r.scene, r.predictor
     );
     s += "| geometry | views | subsets | modality | input MAD | written MAD |";
     if guided {
         s += " guided MAD |";
     }
-    s += " consensus error | input PSNR / RMSE |";
+    s += " consensus error | input PSNR / RMSE | written PSNR / RMSE |";
     if guided {
         s += " guided PSNR / RMSE |";
     }
-    s += " input SSIM |";
+    s += " input SSIM | written SSIM |";
     if guided {
         s += " guided SSIM |";
     }
-    let cols = if guided { 12 } else { 9 };
+    let cols = if guided { 14 } else { 11 };
     s += &format!("\n|---|---:|---:|---|{}\n", "---:|".repeat(cols - 4));
     let f = |x: Stat| format!("{:.4} +- {:.4}", x.mean, x.std);
     let q = |x: Option<Stat>| x.map_or("".to_string(), f);
@@ -390,11 +415,16 @@ pub fn markdown(r: &Report) -> String {
         if guided {
             s += &format!(" {} |", q(row.guided_mad));
         }
-        s += &format!(" {} | {} |", f(row.consensus_error), f(row.input_quality));
+        s += &format!(
+            " {} | {} | {} |",
+            f(row.consensus_error),
+            f(row.input_quality),
+            f(row.written_quality)
+        );
         if guided {
             s += &format!(" {} |", q(row.guided_quality));
         }
-        s += &format!(" {} |", q(row.input_ssim));
+        s += &format!(" {} | {} |", q(row.input_ssim), q(row.written_ssim));
         if guided {
             s += &format!(" {} |", q(row.guided_ssim));
         }

@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use geoid_core::consensus::file;
 use geoid_core::evaluation::consistency::{consistency, ConsistencyReport, VoxelSet};
 use geoid_core::evaluation::quality::{quality, Quality};
+use geoid_core::scene::surface_only;
 use serde::Serialize;
 
 use geoid_method::inputs::{check_output, read_predictions, write_json};
@@ -32,7 +33,9 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
     /// Ground-truth maps (predictions format): adds albedo PSNR / SSIM and roughness /
-    /// metallicity RMSE.
+    /// metallicity RMSE. A rendered scene's gt/ is scored where its depth sees a surface only
+    /// (the renderer's background maps are zeros, no material's); elsewhere NaN marks pixels
+    /// without truth.
     #[arg(long, value_name = "FILE|DIR")]
     pub gt: Option<PathBuf>,
 }
@@ -58,7 +61,7 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("scoring {}", args.predictions.display()))?;
     let quality = match &args.gt {
         Some(gt) => {
-            let g = read_predictions(gt)?.matched_to(&c.views, gt)?;
+            let g = surface_only(read_predictions(gt)?, gt)?.matched_to(&c.views, gt)?;
             Some(quality(&p, &g)?)
         }
         None => None,

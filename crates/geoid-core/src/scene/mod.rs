@@ -12,7 +12,8 @@
 //! ```
 //!
 //! `gt/` is a predictions folder as [`crate::predictions::folder`] reads it, so the true maps
-//! are scored and fed to the consensus exactly as any predictor's output is.
+//! are fed to the consensus exactly as any predictor's output is; they are scored on the
+//! surface only ([`Scene::scored_truth`]).
 
 pub mod simulated;
 
@@ -246,6 +247,19 @@ impl Scene {
         self.views.len()
     }
 
+    /// The true maps as they are scored: NaN (quality's "no truth here") wherever the view sees
+    /// no surface. The renderer writes the background's maps as zeros (albedo black, metallic
+    /// 0), which are no material's; scoring them measured what a predictor paints on the sky,
+    /// 37 % of the courtyard's pixels, where guidance has no targets to hold it.
+    pub fn scored_truth(&self) -> Predictions {
+        let n = self.width * self.height;
+        let mut truth = self.truth.clone();
+        for (i, depth) in self.depth.chunks_exact(n).enumerate() {
+            off_surface_to_nan(&mut truth, i, depth);
+        }
+        truth
+    }
+
     /// The true geometry: every pixel's depth unprojected with its true camera, confidence 1
     /// (pixels without a surface get no point).
     pub fn geometry(&self) -> Geometry {
@@ -260,6 +274,61 @@ impl Scene {
     }
 }
 
+/// Sets view `i`'s maps to NaN where `depth` (on the maps' grid) sees no surface.
+fn off_surface_to_nan(truth: &mut Predictions, i: usize, depth: &[f32]) {
+    for maps in truth.maps.iter_mut().flatten() {
+        let map = &mut maps[i];
+        let c = map.channels;
+        for (px, &d) in map.data.chunks_exact_mut(c).zip(depth) {
+            if d <= 0.0 {
+                px.fill(f32::NAN);
+            }
+        }
+    }
+}
+
+/// True maps read from `gt` as they are scored: when `gt` is a rendered scene's `gt/` folder,
+/// with [`Scene::scored_truth`]'s NaN wherever the scene's depth map sees no surface (each
+/// view's `depth/<view>.png`, which must match its maps' size); any other truth as it is (a
+/// truth of its own says "no truth here" with NaN itself).
+pub fn surface_only(mut truth: Predictions, gt: &Path) -> Result<Predictions> {
+    let Some(dir) = gt
+        .parent()
+        .filter(|d| gt.file_name() == Some("gt".as_ref()) && is_scene_dir(d))
+    else {
+        return Ok(truth);
+    };
+    for i in 0..truth.views.len() {
+        let path = dir.join(&view_files(&truth.views[i].name)[1]);
+        let depth = read_image(&path)?;
+        if depth.channels != 1 {
+            return Err(Error::format(
+                &path,
+                "depth must be a one-channel (gray) PNG",
+            ));
+        }
+        let size = truth
+            .maps
+            .iter()
+            .flatten()
+            .map(|maps| (maps[i].width, maps[i].height))
+            .find(|&size| size != (depth.width, depth.height));
+        if let Some((w, h)) = size {
+            return Err(Error::format(
+                &path,
+                format!(
+                    "is {}x{}, the view's true maps in {} are {w}x{h}",
+                    depth.width,
+                    depth.height,
+                    gt.display()
+                ),
+            ));
+        }
+        off_surface_to_nan(&mut truth, i, &depth.data);
+    }
+    Ok(truth)
+}
+
 /// The views at `indices` of predictions on a scene's views (in that order), for a subset.
 pub fn select_predictions(p: &Predictions, indices: &[usize]) -> Predictions {
     Predictions {
@@ -270,5 +339,107 @@ pub fn select_predictions(p: &Predictions, indices: &[usize]) -> Predictions {
                 .as_ref()
                 .map(|list| indices.iter().map(|&i| list[i].clone()).collect())
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn map(w: usize, c: usize, v: &[f32]) -> Map {
+        Map {
+            width: w,
+            height: 1,
+            channels: c,
+            data: v.to_vec().into(),
+        }
+    }
+
+    /// One view `a` of 3x1 pixels whose middle pixel sees no surface: albedo and roughness.
+    fn truth() -> Predictions {
+        Predictions {
+            views: vec![ViewGrid::whole_image("a", 3, 1, 3, 1)],
+            grids_assumed: false,
+            maps: [
+                Some(vec![map(
+                    3,
+                    3,
+                    &[0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 0.7, 0.8, 0.9],
+                )]),
+                Some(vec![map(3, 1, &[0.4, 0.0, 0.6])]),
+                None,
+            ],
+        }
+    }
+
+    fn assert_middle_unscored(scored: &Predictions) {
+        let albedo = &scored.get(Modality::Albedo).unwrap()[0].data;
+        assert_eq!(albedo[..3], [0.1, 0.2, 0.3]);
+        assert!(albedo[3..6].iter().all(|x| x.is_nan()));
+        assert_eq!(albedo[6..], [0.7, 0.8, 0.9]);
+        let rough = &scored.get(Modality::Roughness).unwrap()[0].data;
+        assert_eq!((rough[0], rough[2]), (0.4, 0.6));
+        assert!(rough[1].is_nan());
+        assert!(scored.get(Modality::Metallic).is_none());
+    }
+
+    #[test]
+    fn scored_truth_is_nan_off_the_surface_and_the_truth_on_it() {
+        let (w, h) = (3, 1);
+        let truth = truth();
+        let views = truth.views.clone();
+        let scene = Scene {
+            dir: PathBuf::new(),
+            views,
+            width: w,
+            height: h,
+            cameras: vec![Camera {
+                extrinsic: [
+                    [1.0, 0.0, 0.0, 0.0],
+                    [0.0, 1.0, 0.0, 0.0],
+                    [0.0, 0.0, 1.0, 0.0],
+                ],
+                intrinsic: [[1.0, 0.0, 1.0], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]],
+            }],
+            depth: vec![2.0, 0.0, 3.5],
+            images: Vec::new(),
+            truth,
+        };
+        assert_middle_unscored(&scene.scored_truth());
+        // The scene's own truth, which the consensus and the simulated predictor read, keeps
+        // its zeros.
+        assert_eq!(scene.truth.get(Modality::Albedo).unwrap()[0].data[3], 0.0);
+    }
+
+    #[test]
+    fn surface_only_masks_a_scenes_gt_folder_by_its_depth_and_nothing_else() {
+        use crate::io::image::{write_png, PngBits};
+        let dir = tempfile::tempdir().unwrap();
+        let scene = dir.path().join("scene");
+        std::fs::create_dir_all(scene.join("depth")).unwrap();
+        std::fs::write(scene.join("cameras.json"), "{}").unwrap();
+        let depth = scene.join("depth").join("a.png");
+        write_png(
+            &depth,
+            &map(3, 1, &[0.25, 0.0, 1.0]),
+            PngBits::Sixteen,
+            false,
+        )
+        .unwrap();
+        assert_middle_unscored(&surface_only(truth(), &scene.join("gt")).unwrap());
+        // A truth folder that is not a scene's gt/ (or not named gt) is scored as it is.
+        for other in [dir.path().join("gt"), scene.join("truth")] {
+            let kept = surface_only(truth(), &other).unwrap();
+            assert_eq!(kept.get(Modality::Albedo).unwrap()[0].data[3], 0.0);
+        }
+        // A depth map of another size is refused by name.
+        write_png(&depth, &map(2, 1, &[0.25, 0.0]), PngBits::Sixteen, false).unwrap();
+        let e = surface_only(truth(), &scene.join("gt"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a.png") && e.contains("2x1") && e.contains("3x1"),
+            "{e}"
+        );
     }
 }

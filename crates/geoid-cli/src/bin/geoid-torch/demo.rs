@@ -67,7 +67,7 @@ pub fn run(a: Args) -> Result<()> {
     let s = scene::read(&a.scene)?;
     let geo_path = a.out.join("geometry.safetensors");
     geometry::file::write(&geo_path, &a.perturb.config().apply(&s.geometry())?)?;
-    let truth = read_predictions(&a.scene.join("gt"))?;
+    let truth = s.scored_truth();
     let mut rows = Vec::new();
     for &v in &a.views {
         let out = a.out.join(format!("v{v}"));
