@@ -174,14 +174,8 @@ pub fn read(dir: &Path) -> Result<Scene> {
         .par_iter()
         .map(|name| {
             let [image, depth, ..] = view_files(name).map(|f| dir.join(f));
-            let d = read_image(&depth)?;
+            let d = read_depth(&depth)?;
             check_size(&depth, &d)?;
-            if d.channels != 1 {
-                return Err(Error::format(
-                    &depth,
-                    "depth must be a one-channel (gray) PNG",
-                ));
-            }
             let mut rgb = read_image(&image)?;
             check_size(&image, &rgb)?;
             if rgb.channels != 3 {
@@ -274,6 +268,18 @@ impl Scene {
     }
 }
 
+/// A view's depth PNG, in the file's [0, 1] steps (0 = no surface).
+fn read_depth(path: &Path) -> Result<Map> {
+    let d = read_image(path)?;
+    if d.channels != 1 {
+        return Err(Error::format(
+            path,
+            "depth must be a one-channel (gray) PNG",
+        ));
+    }
+    Ok(d)
+}
+
 /// Sets view `i`'s maps to NaN where `depth` (on the maps' grid) sees no surface.
 fn off_surface_to_nan(truth: &mut Predictions, i: usize, depth: &[f32]) {
     for maps in truth.maps.iter_mut().flatten() {
@@ -300,13 +306,7 @@ pub fn surface_only(mut truth: Predictions, gt: &Path) -> Result<Predictions> {
     };
     for i in 0..truth.views.len() {
         let path = dir.join(&view_files(&truth.views[i].name)[1]);
-        let depth = read_image(&path)?;
-        if depth.channels != 1 {
-            return Err(Error::format(
-                &path,
-                "depth must be a one-channel (gray) PNG",
-            ));
-        }
+        let depth = read_depth(&path)?;
         let size = truth
             .maps
             .iter()
