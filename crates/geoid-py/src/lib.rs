@@ -448,6 +448,19 @@ impl Predictions {
         })
     }
 
+    /// Reads true maps as `geoid eval --gt` does: a rendered scene's `gt/` folder with NaN
+    /// wherever the scene's depth sees no surface, any other truth as it is.
+    #[staticmethod]
+    fn read_truth(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
+        py.detach(|| {
+            let read = geoid_method::inputs::read_predictions(&path).map_err(any_err)?;
+            let inner = geoid_core::scene::surface_only(read, &path)
+                .map_err(py_err)?
+                .into_shared();
+            Ok(Predictions { inner })
+        })
+    }
+
     /// View names, in order.
     #[getter]
     fn names(&self) -> Vec<String> {

@@ -3,6 +3,7 @@ in and out, and bad input refused with the CLI's messages."""
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -205,6 +206,40 @@ def test_evaluate_matches_geoid_eval(scene, tmp_path):
     assert t["albedo"]["mad"] < 0.5 * r["albedo"]["mad"]
     with pytest.raises(ValueError, match="unknown voxel set"):
         geoid.evaluate(c2, preds, voxels="some")
+
+
+def test_read_truth_scores_a_rendered_scene_on_its_surface_as_geoid_eval(tmp_path):
+    """A rendered scene's gt/ read with read_truth is NaN where the depth sees no surface and
+    the truth elsewhere, and evaluate with it equals `geoid eval --gt`; read keeps the
+    renderer's zeros, which score differently."""
+    scene = Path(__file__).resolve().parents[3] / "data" / "scenes" / "tabletop"
+    gt = scene / "gt"
+    run_geoid("-q", "scene", "--scene", str(scene), "--out", str(tmp_path / "s"), "--simulate")
+    sim = tmp_path / "s" / "simulated"
+    run_geoid(
+        "-q", "consensus", "--geometry", str(tmp_path / "s" / "geometry.safetensors"),
+        "--predictions", str(sim), "--out", str(tmp_path / "c.safetensors"),
+    )
+    truth, raw = geoid.Predictions.read_truth(gt), geoid.Predictions.read(gt)
+    assert truth.names == raw.names and truth.modalities == raw.modalities
+    for m in truth.modalities:
+        t, r = truth[m], raw[m]
+        off = np.isnan(t).all(axis=-1)
+        # The tabletop's background is 8.1 % of its pixels; there the true maps are zero
+        # (all but a few edge pixels, 0.02 %, where the antialiased maps catch some surface).
+        assert 0.07 < off.mean() < 0.09, m
+        assert (r[off] == 0.0).all(axis=-1).mean() > 0.999, m
+        assert not np.isnan(t[~off]).any(), m
+        np.testing.assert_array_equal(t[~off], r[~off], err_msg=m)
+    c = geoid.Consensus.load(tmp_path / "c.safetensors")
+    preds = geoid.Predictions.read(sim)
+    run_geoid(
+        "-q", "eval", "--consensus", str(tmp_path / "c.safetensors"), "--predictions", str(sim),
+        "--gt", str(gt), "--json", str(tmp_path / "e.json"),
+    )
+    cli = json.loads((tmp_path / "e.json").read_text())
+    assert geoid.evaluate(c, preds, truth=truth) == cli
+    assert geoid.evaluate(c, preds, truth=raw)["quality"] != cli["quality"]
 
 
 def test_bad_input_raises_clear_exceptions(scene, tmp_path):

@@ -224,6 +224,17 @@ class Predictions:
         p._p = _native.Predictions.read(os.fspath(path))
         return p
 
+    @classmethod
+    def read_truth(cls, path: PathLike) -> "Predictions":
+        """Reads true maps as ``geoid eval --gt`` and the benchmark score them: a rendered
+        scene's ``gt/`` folder with NaN wherever the scene's depth map sees no surface (the
+        renderer writes zeros there, which are no truth), any other truth as :meth:`read`
+        does. ``evaluate(..., truth=Predictions.read_truth(path))`` equals ``geoid eval --gt
+        path``."""
+        p = cls.__new__(cls)
+        p._p = _native.Predictions.read_truth(os.fspath(path))
+        return p
+
     @property
     def names(self) -> List[str]:
         return self._p.names
