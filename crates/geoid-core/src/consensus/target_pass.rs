@@ -228,9 +228,63 @@ pub(super) fn build_targets(
     out
 }
 
-/// The targets of view `i`, chunk by chunk.
+/// The targets of view `i`, chunk by chunk: compiled twice, for the x86-64 baseline and for
+/// AVX2, and run as the CPU allows (the one binary runs anywhere). The pass is vector code
+/// throughout (projections four f64 lanes wide, the eight-lane reads of a view's stacked
+/// channels in one register), and with AVX2 it took 37 % less time at 128 views (13.2-14.1 s
+/// -> 8.4-8.7 s on the 2-core development machine). The same operations in the same order
+/// either way - Rust never fuses a multiply and an add on its own - so the same bits.
 #[allow(clippy::too_many_arguments)]
 fn view_targets(
+    i: usize,
+    vis: &VisibilityMaps,
+    p: &Predictions,
+    cells: &VoxelCells,
+    mcs: &[ModalityConsensus],
+    present: [bool; 3],
+    recs: &[Record],
+    config: &ConsensusConfig,
+    scratch: &mut Scratch,
+) -> (ViewCounts, [ViewTargets; 3]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && !portable_only() {
+        // SAFETY: the CPU has AVX2, checked just above: all that the function requires.
+        return unsafe { view_targets_avx2(i, vis, p, cells, mcs, present, recs, config, scratch) };
+    }
+    view_targets_in(i, vis, p, cells, mcs, present, recs, config, scratch)
+}
+
+/// Whether a test asks for the baseline form on a CPU that has AVX2.
+#[cfg(all(target_arch = "x86_64", not(test)))]
+#[inline(always)]
+fn portable_only() -> bool {
+    false
+}
+#[cfg(all(target_arch = "x86_64", test))]
+use tests::portable_only;
+
+/// [`view_targets_in`] compiled for AVX2 (its callees are inlined into it, so they are too).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn view_targets_avx2(
+    i: usize,
+    vis: &VisibilityMaps,
+    p: &Predictions,
+    cells: &VoxelCells,
+    mcs: &[ModalityConsensus],
+    present: [bool; 3],
+    recs: &[Record],
+    config: &ConsensusConfig,
+    scratch: &mut Scratch,
+) -> (ViewCounts, [ViewTargets; 3]) {
+    view_targets_in(i, vis, p, cells, mcs, present, recs, config, scratch)
+}
+
+/// The pass over one view, inlined into each compiled form of [`view_targets`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn view_targets_in(
     i: usize,
     vis: &VisibilityMaps,
     p: &Predictions,
@@ -360,6 +414,7 @@ impl ViewPass<'_> {
     /// the outlier tests, then the targets. Each phase's memory reads are independent of each
     /// other, so their cache misses overlap.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn chunk(
         &mut self,
         points: [&[f64]; 3],
@@ -409,7 +464,7 @@ impl ViewPass<'_> {
 
     /// The targets of one hit, per modality: none where it is an outlier, else its consensus
     /// and weight, into the pixel's sums or as a target of its own.
-    #[inline]
+    #[inline(always)]
     fn target(&mut self, hit: &Hit, rec: &Record, present: [bool; 3], merge: bool) {
         let mut unused = [0.0; SUMS];
         let cell: &mut [f32; SUMS] = match merge {
@@ -450,6 +505,7 @@ impl ViewPass<'_> {
 
 /// A view's merged targets from its pixel sums, every modality in one scan: the weighted mean
 /// value at each pixel that received a voxel, with the summed weight and the voxel count.
+#[inline(always)]
 fn merged_lists(
     sums: &[f32],
     width: usize,
@@ -482,6 +538,76 @@ fn merged_lists(
             l.value.extend(s[1..=c].iter().map(|x| x / w));
             l.weight.push(w);
             l.voxels.push(s[c + 1] as u32);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::Cell;
+
+    use super::TargetForm;
+    use crate::consensus::{run, ConsensusConfig};
+    use crate::synthetic::{generate, SyntheticConfig};
+
+    thread_local! {
+        /// Set by a test to run the baseline form of the pass on a CPU with AVX2 (rayon's
+        /// workers read their own copy, so the test runs its pass on one thread).
+        static PORTABLE: Cell<bool> = const { Cell::new(false) };
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    pub(super) fn portable_only() -> bool {
+        PORTABLE.with(Cell::get)
+    }
+
+    /// The AVX2 form against the baseline, every target bit for bit, in both target forms (on
+    /// a CPU without AVX2 both runs are the baseline's).
+    #[test]
+    fn both_compiled_forms_give_the_same_bits() {
+        let scene = generate(&SyntheticConfig {
+            views: 5,
+            width: 96,
+            height: 72,
+            pred_width: 90,
+            pred_height: 70,
+            ..Default::default()
+        });
+        for targets in [TargetForm::Pixel, TargetForm::Voxel] {
+            let config = ConsensusConfig {
+                targets,
+                ..Default::default()
+            };
+            let one_thread = rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .expect("a thread pool");
+            let mut runs = [false, true].map(|portable| {
+                one_thread.install(|| {
+                    PORTABLE.with(|p| p.set(portable));
+                    run(scene.geometry.clone(), &scene.predictions, &config).expect("a valid scene")
+                })
+            });
+            for r in &mut runs {
+                r.summary.seconds = Default::default();
+            }
+            let [fast, portable] = runs;
+            assert!(
+                portable.summary.visible_pairs > 10_000,
+                "{:?}",
+                portable.summary
+            );
+            assert_eq!(fast.summary, portable.summary, "{targets:?}");
+            for (a, b) in fast.targets.iter().zip(&portable.targets) {
+                for (x, y) in a.views.iter().zip(&b.views) {
+                    assert!(!x.is_empty());
+                    assert_eq!(x.pixel, y.pixel, "{targets:?}");
+                    assert_eq!(x.weight, y.weight, "{targets:?}");
+                    assert_eq!(x.voxels, y.voxels, "{targets:?}");
+                    let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&x.value), bits(&y.value), "{targets:?}");
+                }
+            }
         }
     }
 }

@@ -78,6 +78,7 @@ impl<'a> DepthView<'a> {
     /// The projection of `project` over a run of points given per axis, into `z`, `u`, `v`: a loop
     /// without branches, which the compiler turns into vector code (the consensus projects
     /// every voxel into every view, hundreds of millions of points at 100+ views).
+    #[inline(always)]
     pub fn project_run(&self, points: [&[f64]; 3], z: &mut [f64], u: &mut [f64], v: &mut [f64]) {
         let [x, y, w] = points;
         let n = x.len();
@@ -93,6 +94,7 @@ impl<'a> DepthView<'a> {
     /// loops without branches, the depth reads of the second independent of each other, so that
     /// their cache misses overlap instead of queueing behind the tests (most of the pass's time
     /// at 100+ views is waiting on those reads).
+    #[inline(always)]
     pub fn passes_run(
         &self,
         (z, u, v): (&[f64], &[f64], &[f64]),
