@@ -522,22 +522,26 @@ fn merged_lists(
             voxels: Vec::with_capacity(n),
         };
     }
-    for (px, cell) in sums[..pixels * SUMS].chunks_exact(SUMS).enumerate() {
-        for (k, (ot, sl)) in out.iter_mut().zip(&SLOTS).enumerate() {
-            if !present[k] {
-                continue;
+    // Row by row: a pixel's (x, y) from its number would be an integer division per target.
+    let rows = sums[..pixels * SUMS].chunks_exact(width * SUMS);
+    for (y, row) in rows.enumerate() {
+        for (x, cell) in row.chunks_exact(SUMS).enumerate() {
+            for (k, (ot, sl)) in out.iter_mut().zip(&SLOTS).enumerate() {
+                if !present[k] {
+                    continue;
+                }
+                let c = sl.channels;
+                let s = &cell[sl.sums..sl.sums + c + 2];
+                let w = s[0];
+                if s[c + 1] == 0.0 || w.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                    continue;
+                }
+                let l = &mut ot.list;
+                l.pixel.push([x as f32, y as f32]);
+                l.value.extend(s[1..=c].iter().map(|v| v / w));
+                l.weight.push(w);
+                l.voxels.push(s[c + 1] as u32);
             }
-            let c = sl.channels;
-            let s = &cell[sl.sums..sl.sums + c + 2];
-            let w = s[0];
-            if s[c + 1] == 0.0 || w.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-                continue;
-            }
-            let l = &mut ot.list;
-            l.pixel.push([(px % width) as f32, (px / width) as f32]);
-            l.value.extend(s[1..=c].iter().map(|x| x / w));
-            l.weight.push(w);
-            l.voxels.push(s[c + 1] as u32);
         }
     }
 }
