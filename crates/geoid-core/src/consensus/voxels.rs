@@ -135,12 +135,17 @@ pub fn voxelize(obs: &Observations, size: f64, n_min: usize) -> Voxels {
     let n_views: Vec<u32> = (0..groups)
         .into_par_iter()
         .map_init(Vec::new, |views: &mut Vec<u32>, g| {
+            let members = pairs[bounds[g]..bounds[g + 1]]
+                .iter()
+                .map(|&(_, i)| view_of(i));
+            if firsts.is_some() {
+                // Observations come view by view and a voxel's are in index order, so its
+                // views ascend: the distinct ones are the changes, no sort needed.
+                let mut last = None;
+                return members.filter(|&v| last.replace(v) != Some(v)).count() as u32;
+            }
             views.clear();
-            views.extend(
-                pairs[bounds[g]..bounds[g + 1]]
-                    .iter()
-                    .map(|&(_, i)| view_of(i)),
-            );
+            views.extend(members);
             views.sort_unstable();
             views.dedup();
             views.len() as u32
@@ -276,6 +281,31 @@ mod tests {
         assert_eq!(view_firsts(&[0, 0, 2, 2, 3]), Some(vec![0, 2, 2, 4]));
         assert_eq!(view_firsts(&[1, 0]), None);
         assert_eq!(view_firsts(&[]), Some(vec![]));
+    }
+
+    #[test]
+    fn views_are_counted_once_whether_or_not_observations_come_view_by_view() {
+        // One voxel seen by views 0, 0, 1, 3, 3 and another by view 2 twice, in view order
+        // (as the confidence filter emits them) and shuffled.
+        let sorted = [
+            ([0.1, 0.1, 0.1], 0),
+            ([0.2, 0.1, 0.1], 0),
+            ([0.3, 0.1, 0.1], 1),
+            ([2.1, 0.1, 0.1], 2),
+            ([2.2, 0.1, 0.1], 2),
+            ([0.4, 0.1, 0.1], 3),
+            ([0.5, 0.1, 0.1], 3),
+        ];
+        let mut shuffled = sorted;
+        shuffled.swap(0, 6);
+        shuffled.swap(2, 4);
+        for points in [sorted, shuffled] {
+            let v = voxelize(&obs(&points), 1.0, 1);
+            assert_eq!(v.index, vec![[0, 0, 0], [2, 0, 0]]);
+            assert_eq!(v.n_views, vec![3, 1]);
+        }
+        assert!(view_firsts(&obs(&sorted).view).is_some());
+        assert!(view_firsts(&obs(&shuffled).view).is_none());
     }
 
     #[test]
