@@ -231,9 +231,10 @@ pub(super) fn build_targets(
 /// The targets of view `i`, chunk by chunk: compiled twice, for the x86-64 baseline and for
 /// AVX2, and run as the CPU allows (the one binary runs anywhere). The pass is vector code
 /// throughout (projections four f64 lanes wide, the eight-lane reads of a view's stacked
-/// channels in one register), and with AVX2 it took 37 % less time at 128 views (13.2-14.1 s
-/// -> 8.4-8.7 s on the 2-core development machine). The same operations in the same order
-/// either way - Rust never fuses a multiply and an add on its own - so the same bits.
+/// channels in one register), and with AVX2 it takes a third less time at 128 views (12.3-13.1 s
+/// -> 8.4-9.5 s on the 2-core development machine, docs/bench/consensus.md). The same
+/// operations in the same order either way - Rust never fuses a multiply and an add on its
+/// own - so the same bits.
 #[allow(clippy::too_many_arguments)]
 fn view_targets(
     i: usize,
