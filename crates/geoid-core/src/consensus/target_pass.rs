@@ -180,6 +180,15 @@ pub(super) fn build_targets(
         present[slot_of(mc.modality)] = true;
     }
     let s = vis.len();
+    let inputs = PassInputs {
+        vis,
+        p,
+        cells,
+        mcs,
+        present,
+        recs: &recs,
+        config,
+    };
     let pool = std::sync::Mutex::new(Vec::<Scratch>::new());
     let per_view: Vec<(ViewCounts, [ViewTargets; 3])> = (0..s)
         .into_par_iter()
@@ -190,7 +199,7 @@ pub(super) fn build_targets(
                 .ok()
                 .flatten()
                 .unwrap_or_default();
-            let out = view_targets(i, vis, p, cells, mcs, present, &recs, config, &mut scratch);
+            let out = view_targets(i, &inputs, &mut scratch);
             if let Ok(mut p) = pool.lock() {
                 p.push(scratch);
             }
@@ -228,6 +237,17 @@ pub(super) fn build_targets(
     out
 }
 
+/// What every view's pass reads.
+struct PassInputs<'a> {
+    vis: &'a VisibilityMaps,
+    p: &'a Predictions,
+    cells: &'a VoxelCells<'a>,
+    mcs: &'a [ModalityConsensus],
+    present: [bool; 3],
+    recs: &'a [Record],
+    config: &'a ConsensusConfig,
+}
+
 /// The targets of view `i`, chunk by chunk: compiled twice, for the x86-64 baseline and for
 /// AVX2, and run as the CPU allows (the one binary runs anywhere). The pass is vector code
 /// throughout (projections four f64 lanes wide, the eight-lane reads of a view's stacked
@@ -235,24 +255,17 @@ pub(super) fn build_targets(
 /// -> 8.4-9.5 s on the 2-core development machine, docs/bench/consensus.md). The same
 /// operations in the same order either way - Rust never fuses a multiply and an add on its
 /// own - so the same bits.
-#[allow(clippy::too_many_arguments)]
 fn view_targets(
     i: usize,
-    vis: &VisibilityMaps,
-    p: &Predictions,
-    cells: &VoxelCells,
-    mcs: &[ModalityConsensus],
-    present: [bool; 3],
-    recs: &[Record],
-    config: &ConsensusConfig,
+    inputs: &PassInputs,
     scratch: &mut Scratch,
 ) -> (ViewCounts, [ViewTargets; 3]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && !portable_only() {
         // SAFETY: the CPU has AVX2, checked just above: all that the function requires.
-        return unsafe { view_targets_avx2(i, vis, p, cells, mcs, present, recs, config, scratch) };
+        return unsafe { view_targets_avx2(i, inputs, scratch) };
     }
-    view_targets_in(i, vis, p, cells, mcs, present, recs, config, scratch)
+    view_targets_in(i, inputs, scratch)
 }
 
 /// Whether a test asks for the baseline form on a CPU that has AVX2.
@@ -267,35 +280,30 @@ use tests::portable_only;
 /// [`view_targets_in`] compiled for AVX2 (its callees are inlined into it, so they are too).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
 fn view_targets_avx2(
     i: usize,
-    vis: &VisibilityMaps,
-    p: &Predictions,
-    cells: &VoxelCells,
-    mcs: &[ModalityConsensus],
-    present: [bool; 3],
-    recs: &[Record],
-    config: &ConsensusConfig,
+    inputs: &PassInputs,
     scratch: &mut Scratch,
 ) -> (ViewCounts, [ViewTargets; 3]) {
-    view_targets_in(i, vis, p, cells, mcs, present, recs, config, scratch)
+    view_targets_in(i, inputs, scratch)
 }
 
 /// The pass over one view, inlined into each compiled form of [`view_targets`].
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn view_targets_in(
     i: usize,
-    vis: &VisibilityMaps,
-    p: &Predictions,
-    cells: &VoxelCells,
-    mcs: &[ModalityConsensus],
-    present: [bool; 3],
-    recs: &[Record],
-    config: &ConsensusConfig,
+    inputs: &PassInputs,
     scratch: &mut Scratch,
 ) -> (ViewCounts, [ViewTargets; 3]) {
+    let PassInputs {
+        vis,
+        p,
+        cells,
+        mcs,
+        present,
+        recs,
+        config,
+    } = *inputs;
     let merge = config.targets == TargetForm::Pixel;
     let Scratch {
         stack,
