@@ -10,10 +10,9 @@ use anyhow::Result;
 use geoid_core::consensus::file as consensus_file;
 use geoid_core::evaluation::consistency::{consistency, VoxelSet};
 use geoid_core::io::photos::InputImage;
-use geoid_core::scene::surface_only;
 use serde::Serialize;
 
-use crate::inputs::{read_predictions, write_json};
+use crate::inputs::{read_predictions, read_truth, write_json};
 use crate::report::{self, Passes, TableRow};
 use crate::resume::Resume;
 
@@ -134,9 +133,7 @@ pub fn run(
         .filter_map(|v| images.iter().find(|i| i.name == v.name).cloned())
         .collect();
     let truth = match gt {
-        Some(path) => {
-            Some(surface_only(read_predictions(path)?, path)?.matched_to(&c.views, path)?)
-        }
+        Some(path) => Some(read_truth(path)?.matched_to(&c.views, path)?),
         None => None,
     };
     let passes = Passes {

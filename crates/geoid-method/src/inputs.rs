@@ -50,6 +50,15 @@ pub fn read_predictions(path: &Path) -> Result<Predictions> {
     Ok(predictions::folder::read_any(path)?)
 }
 
+/// Reads true maps as they are scored: [`read_predictions`], with a rendered scene's `gt/`
+/// folder NaN wherever the scene's depth sees no surface ([`geoid_core::scene::surface_only`]).
+pub fn read_truth(path: &Path) -> Result<Predictions> {
+    Ok(geoid_core::scene::surface_only(
+        read_predictions(path)?,
+        path,
+    )?)
+}
+
 fn extension(path: &Path) -> String {
     path.extension()
         .map(|e| e.to_string_lossy().to_lowercase())

@@ -453,9 +453,8 @@ impl Predictions {
     #[staticmethod]
     fn read_truth(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         py.detach(|| {
-            let read = geoid_method::inputs::read_predictions(&path).map_err(any_err)?;
-            let inner = geoid_core::scene::surface_only(read, &path)
-                .map_err(py_err)?
+            let inner = geoid_method::inputs::read_truth(&path)
+                .map_err(any_err)?
                 .into_shared();
             Ok(Predictions { inner })
         })

@@ -7,10 +7,9 @@ use anyhow::{Context, Result};
 use geoid_core::consensus::file;
 use geoid_core::evaluation::consistency::{consistency, ConsistencyReport, VoxelSet};
 use geoid_core::evaluation::quality::{quality, Quality};
-use geoid_core::scene::surface_only;
 use serde::Serialize;
 
-use geoid_method::inputs::{check_output, read_predictions, write_json};
+use geoid_method::inputs::{check_output, read_predictions, read_truth, write_json};
 
 /// Cross-view consistency (MAD, lower is better) of per-view predictions on a consensus file's
 /// voxels, as the paper scores every method: for each voxel, the views where it is visible,
@@ -61,7 +60,7 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("scoring {}", args.predictions.display()))?;
     let quality = match &args.gt {
         Some(gt) => {
-            let g = surface_only(read_predictions(gt)?, gt)?.matched_to(&c.views, gt)?;
+            let g = read_truth(gt)?.matched_to(&c.views, gt)?;
             Some(quality(&p, &g)?)
         }
         None => None,
