@@ -98,6 +98,18 @@ pub fn to_index(x: f64) -> usize {
     x as i64 as usize
 }
 
+/// `x.floor() as i64` for `|x| < 2^62`; `None` beyond and for NaN. `f64::floor` is a call into
+/// libm on the x86-64 baseline (rounding instructions came with SSE4.1), and the consensus
+/// floors three coordinates of every point twice (the spacing grid's cells, the voxels' index):
+/// a truncation and a compare are exact in that range and inline.
+#[inline(always)]
+pub fn floor_to_i64(x: f64) -> Option<i64> {
+    const LIMIT: f64 = (1u64 << 62) as f64;
+    let t = x as i64;
+    let floor = t - ((t as f64) > x) as i64;
+    (x.abs() < LIMIT).then_some(floor)
+}
+
 /// Bilinear read of `channels` interleaved values per pixel at a [`Tap`], into `out`.
 #[inline]
 pub fn read_interleaved(data: &[f32], channels: usize, tap: &Tap, out: &mut [f32]) {
@@ -142,6 +154,31 @@ pub fn round_to_pixel(width: usize, height: usize, u: f64, v: f64) -> Option<usi
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_to_i64_by_hand() {
+        for (x, want) in [
+            (2.7, Some(2)),
+            (2.0, Some(2)),
+            (-0.5, Some(-1)),
+            (-1.0, Some(-1)),
+            (-1.25, Some(-2)),
+            (-0.0, Some(0)),
+            (4.0e18, Some(4_000_000_000_000_000_000)),
+            (-4.0e18, Some(-4_000_000_000_000_000_000)),
+            (5.0e18, None),
+            (f64::NEG_INFINITY, None),
+            (f64::NAN, None),
+        ] {
+            assert_eq!(floor_to_i64(x), want, "{x}");
+        }
+        // Against floor where the fraction is one ulp from an integer.
+        for x in [1.0f64, -3.0, 1e15] {
+            for y in [x.next_down(), x.next_up()] {
+                assert_eq!(floor_to_i64(y), Some(y.floor() as i64), "{y}");
+            }
+        }
+    }
 
     #[test]
     fn bilinear_by_hand() {

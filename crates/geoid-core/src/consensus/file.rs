@@ -163,10 +163,10 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
 fn integer_pixels(pixel: &[[f32; 2]]) -> Option<Vec<u16>> {
     let xs = pixel.as_flattened();
     // One branch-free test over all, then the conversion: at 5 M targets a per-value early
-    // exit cost more than the rare file that needs f32 pixels saves.
-    let integer = xs.iter().fold(true, |ok, &x| {
-        ok & (x.fract() == 0.0) & (0.0..=u16::MAX as f32).contains(&x)
-    });
+    // exit cost more than the rare file that needs f32 pixels saves. `as u16` saturates (NaN
+    // to 0), so it gives `x` back exactly when `x` is an integer in range; `fract` would be a
+    // libm call per value on the x86-64 baseline.
+    let integer = xs.iter().fold(true, |ok, &x| ok & (x as u16 as f32 == x));
     integer.then(|| xs.iter().map(|&x| x as u16).collect())
 }
 
@@ -408,4 +408,25 @@ fn check(path: &Path, c: &Consensus) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::integer_pixels;
+
+    #[test]
+    fn integer_pixels_only_when_every_one_is_an_integer_in_range() {
+        let whole = [[0.0, 3.0], [65535.0, -0.0]];
+        assert_eq!(integer_pixels(&whole), Some(vec![0, 3, 65535, 0]));
+        for odd in [
+            2.5,
+            -1.0,
+            65536.0,
+            f32::NAN,
+            f32::INFINITY,
+            1.0 + f32::EPSILON,
+        ] {
+            assert_eq!(integer_pixels(&[[1.0, 2.0], [odd, 4.0]]), None, "{odd}");
+        }
+    }
 }

@@ -13,6 +13,7 @@ use super::voxels::Observations;
 use super::ConsensusConfig;
 use crate::consensus::sort::{run_starts, sort_pairs};
 use crate::grid::ViewGrid;
+use crate::map::floor_to_i64;
 use crate::rng::hash_str;
 use crate::rng::mix64;
 use crate::stats::median;
@@ -83,7 +84,10 @@ impl<'a> CellGrid<'a> {
     /// the ring bound below stays valid.
     fn cell_of(&self, p: &[f32; 3]) -> [i64; 3] {
         std::array::from_fn(|k| {
-            (((p[k] as f64 - self.origin[k]) / self.cell).floor() as i64).clamp(0, self.dims[k] - 1)
+            let x = (p[k] as f64 - self.origin[k]) / self.cell;
+            // Beyond the exact range a cell is clamped either way (NaN to the first, as `as` does).
+            let cell = floor_to_i64(x).unwrap_or(if x > 0.0 { i64::MAX } else { 0 });
+            cell.clamp(0, self.dims[k] - 1)
         })
     }
 

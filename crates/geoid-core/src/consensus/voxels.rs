@@ -5,6 +5,7 @@
 use rayon::prelude::*;
 
 use crate::consensus::sort::{run_starts, sort_pairs};
+use crate::map::floor_to_i64;
 use crate::rng::mix64;
 
 /// Default minimum number of distinct views per voxel (section 3.3).
@@ -102,11 +103,8 @@ fn compact3(x: u64) -> u64 {
 fn key_of(p: &[f32; 3], size: f64) -> Option<u64> {
     let mut key = 0u64;
     for (axis, &x) in p.iter().enumerate() {
-        let i = (x as f64 / size).floor();
-        if !(i >= -(AXIS_HALF as f64) && i < AXIS_HALF as f64) {
-            return None;
-        }
-        key |= spread3((i as i64 + AXIS_HALF) as u64) << (2 - axis);
+        let i = floor_to_i64(x as f64 / size).filter(|i| (-AXIS_HALF..AXIS_HALF).contains(i))?;
+        key |= spread3((i + AXIS_HALF) as u64) << (2 - axis);
     }
     Some(key)
 }
