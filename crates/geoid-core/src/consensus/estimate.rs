@@ -2,8 +2,8 @@
 
 use rayon::prelude::*;
 
-use super::robust::{scaled_mad, weighted_mean_std, weighted_median};
-use super::targets::observation_weight;
+use super::robust::{median_and_mad, weighted_mean_std};
+use super::targets::{observation_weight, view_term};
 use super::voxels::{self, Observations};
 use super::{on_grid, Estimator, ModalityConsensus};
 use crate::grid::ViewGrid;
@@ -11,8 +11,8 @@ use crate::map::Tap;
 use crate::predictions::{Modality, Predictions};
 
 /// Per-thread buffers of [`voxel_consensus`]: the members' records, their observation
-/// weights, one channel's (value, weight) pairs and values, MAD scratch.
-type Scratch = (Vec<Record>, Vec<f32>, Vec<(f32, f32)>, Vec<f32>, Vec<f32>);
+/// weights, one channel's (value, weight) pairs, MAD scratch.
+type Scratch = (Vec<Record>, Vec<f32>, Vec<(f32, f32)>, Vec<f32>);
 
 /// The initial prediction at every observation, all modalities' channels interleaved and the
 /// observation's confidence after them (a [`Record`] each), read bilinearly at the observation's pixel mapped from the geometry grid to the
@@ -99,34 +99,29 @@ pub(super) fn voxel_consensus(
         .zip(sigma.par_chunks_mut(total))
         .enumerate()
         .for_each_init(
-            || (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()),
-            |(vals, weights, pairs, col, scratch): &mut Scratch, (v, (value, sigma))| {
+            || (Vec::new(), Vec::new(), Vec::new(), Vec::new()),
+            |(vals, weights, pairs, scratch): &mut Scratch, (v, (value, sigma))| {
                 let members = vox.members_of(v);
-                let nv = vox.n_views[v];
+                let term = view_term(vox.n_views[v]);
                 vals.clear();
                 weights.clear();
                 for &j in members {
                     let record = samples[j as usize];
                     vals.push(record);
-                    weights.push(observation_weight(record[CONF], nv));
+                    weights.push(observation_weight(record[CONF], term));
                 }
                 for ch in 0..total {
                     pairs.clear();
-                    col.clear();
                     // Non-finite samples (holes in a prediction, points off a cropped grid) are
                     // not observations.
                     for (record, &w) in vals.iter().zip(weights.iter()) {
                         let y = record[ch];
                         if y.is_finite() {
                             pairs.push((y, w));
-                            col.push(y);
                         }
                     }
                     let (s, spread) = match estimator {
-                        Estimator::Median => {
-                            let s = weighted_median(pairs).unwrap_or(f32::NAN);
-                            (s, scaled_mad(col, s, scratch))
-                        }
+                        Estimator::Median => median_and_mad(pairs, scratch),
                         Estimator::Mean => weighted_mean_std(pairs).unwrap_or((f32::NAN, 0.0)),
                     };
                     value[ch] = s;

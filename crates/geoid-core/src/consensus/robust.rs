@@ -38,7 +38,100 @@ pub fn weighted_median(items: &mut [(f32, f32)]) -> Option<f32> {
 pub fn scaled_mad(values: &[f32], centre: f32, scratch: &mut Vec<f32>) -> f32 {
     scratch.clear();
     scratch.extend(values.iter().map(|v| (v - centre).abs()));
-    median(scratch).map_or(0.0, |m| (MAD_SCALE * m as f64) as f32)
+    scaled_median(scratch)
+}
+
+/// `1.4826 *` the median of the deviations, 0 for none.
+fn scaled_median(deviations: &mut [f32]) -> f32 {
+    median(deviations).map_or(0.0, |m| (MAD_SCALE * m as f64) as f32)
+}
+
+/// Eq. 1 for one channel of one voxel: `(weighted_median(items), scaled_mad(values, it))`,
+/// NaN and 0 for an empty set, where `values` are the items' values. The same numbers to the
+/// bit; a voxel holds a handful of observations (three on average at 16 views), and for up to
+/// [`SMALL`] of them the (value, weight) pairs are sorted as one integer key each by insertion
+/// in registers instead of through the general sort's comparator, and the deviations likewise
+/// for their median (at 16 views the two sorts were a seventh of the run's CPU time).
+/// `items` is reordered; `scratch` is overwritten.
+pub fn median_and_mad(items: &mut [(f32, f32)], scratch: &mut Vec<f32>) -> (f32, f32) {
+    let n = items.len();
+    if n == 0 || n > SMALL {
+        let s = weighted_median(items).unwrap_or(f32::NAN);
+        scratch.clear();
+        scratch.extend(items.iter().map(|x| (x.0 - s).abs()));
+        return (s, scaled_median(scratch));
+    }
+    let mut keys = [0u64; SMALL];
+    for (k, &(v, w)) in keys.iter_mut().zip(items.iter()) {
+        *k = (order_key(v) as u64) << 32 | order_key(w) as u64;
+    }
+    insertion_sort(&mut keys[..n]);
+    for (item, &k) in items.iter_mut().zip(&keys[..n]) {
+        *item = (from_order_key((k >> 32) as u32), from_order_key(k as u32));
+    }
+    let total: f64 = items.iter().map(|x| x.1.max(0.0) as f64).sum();
+    let s = if total <= 0.0 {
+        let mut v: Vec<f32> = items.iter().map(|x| x.0).collect();
+        median(&mut v).unwrap_or(f32::NAN)
+    } else {
+        let half = 0.5 * total;
+        let mut acc = 0.0f64;
+        let mut s = items[n - 1].0;
+        for &(v, w) in items.iter() {
+            acc += w.max(0.0) as f64;
+            if acc >= half {
+                s = v;
+                break;
+            }
+        }
+        s
+    };
+    let mut dev = [0u32; SMALL];
+    for (d, x) in dev.iter_mut().zip(items.iter()) {
+        *d = order_key((x.0 - s).abs());
+    }
+    insertion_sort(&mut dev[..n]);
+    let mid = n / 2;
+    let upper = from_order_key(dev[mid]);
+    let m = if n % 2 == 1 {
+        upper
+    } else {
+        ((from_order_key(dev[mid - 1]) as f64 + upper as f64) * 0.5) as f32
+    };
+    (s, (MAD_SCALE * m as f64) as f32)
+}
+
+/// Sets up to this size take [`median_and_mad`]'s insertion sorts.
+const SMALL: usize = 16;
+
+/// An unsigned key whose order is `f32::total_cmp`'s: the sign bit flipped for positive
+/// numbers, every bit for negative ones.
+#[inline(always)]
+fn order_key(x: f32) -> u32 {
+    let b = x.to_bits();
+    b ^ ((((b as i32) >> 31) as u32) | 0x8000_0000)
+}
+
+#[inline(always)]
+fn from_order_key(k: u32) -> f32 {
+    f32::from_bits(if k & 0x8000_0000 != 0 {
+        k ^ 0x8000_0000
+    } else {
+        !k
+    })
+}
+
+#[inline(always)]
+fn insertion_sort<T: Copy + Ord>(a: &mut [T]) {
+    for i in 1..a.len() {
+        let x = a[i];
+        let mut j = i;
+        while j > 0 && a[j - 1] > x {
+            a[j] = a[j - 1];
+            j -= 1;
+        }
+        a[j] = x;
+    }
 }
 
 /// Weighted mean and weighted standard deviation (population form, weights as frequencies):
@@ -120,6 +213,75 @@ mod tests {
         rev.reverse();
         let mut a = base;
         assert_eq!(weighted_median(&mut a), weighted_median(&mut rev));
+    }
+
+    /// The small-set path against the definitions, bit for bit, on sets of 1 to 20 (both
+    /// paths) with ties in value and in weight, zero, negative and all-zero weights, and signed
+    /// zeros.
+    #[test]
+    fn median_and_mad_is_the_weighted_median_and_scaled_mad() {
+        let mut r = crate::rng::SplitMix64::new(17);
+        let mut scratch = Vec::new();
+        let mut checked = 0;
+        for trial in 0..20_000 {
+            let n = 1 + trial % 20;
+            let levels = [0.0f32, -0.0, 0.25, 0.5, 1.0, -0.75];
+            let items: Vec<(f32, f32)> = (0..n)
+                .map(|_| {
+                    let v = if r.next_f64() < 0.3 {
+                        levels[(r.next_f64() * 6.0) as usize % 6]
+                    } else {
+                        (r.next_f64() * 2.0 - 0.5) as f32
+                    };
+                    let w = match trial % 4 {
+                        0 => 0.0,
+                        1 => [0.0f32, 1.0, 2.0][(r.next_f64() * 3.0) as usize % 3],
+                        2 => (r.next_f64() * 3.0 - 0.5) as f32,
+                        _ => (r.next_f64() * 5.0) as f32,
+                    };
+                    (v, w)
+                })
+                .collect();
+            let mut a = items.clone();
+            let s = weighted_median(&mut a).unwrap();
+            let values: Vec<f32> = items.iter().map(|x| x.0).collect();
+            let spread = scaled_mad(&values, s, &mut Vec::new());
+            let mut b = items.clone();
+            let (s2, spread2) = median_and_mad(&mut b, &mut scratch);
+            assert_eq!(
+                (s.to_bits(), spread.to_bits()),
+                (s2.to_bits(), spread2.to_bits()),
+                "{items:?}"
+            );
+            checked += 1;
+        }
+        assert_eq!(checked, 20_000);
+        assert_eq!(median_and_mad(&mut [], &mut scratch).1, 0.0);
+        assert!(median_and_mad(&mut [], &mut scratch).0.is_nan());
+        // By hand: sorted 1 (w 1), 2 (w 1), 3 (w 3), half of 5 reached at 3; deviations
+        // 2, 1, 0 -> median 1 -> 1.4826.
+        let (s, spread) = median_and_mad(&mut [(3.0, 3.0), (1.0, 1.0), (2.0, 1.0)], &mut scratch);
+        assert_eq!((s, spread), (3.0, 1.4826));
+    }
+
+    #[test]
+    fn order_keys_sort_as_total_cmp() {
+        let xs = [
+            f32::NEG_INFINITY,
+            -2.5,
+            -0.0,
+            0.0,
+            1e-40,
+            1.0,
+            f32::INFINITY,
+            f32::NAN,
+        ];
+        for a in xs {
+            assert_eq!(from_order_key(order_key(a)).to_bits(), a.to_bits());
+            for b in xs {
+                assert_eq!(order_key(a).cmp(&order_key(b)), a.total_cmp(&b), "{a} {b}");
+            }
+        }
     }
 
     #[test]

@@ -37,9 +37,10 @@ pub fn view_term(n_views: u32) -> f64 {
     (1.0 + n_views as f64).ln()
 }
 
-/// Observation weight in the weighted median: `w_j = c_j ln(1 + |V(v)|)`.
-pub fn observation_weight(conf: f32, n_views: u32) -> f32 {
-    (conf as f64 * view_term(n_views)) as f32
+/// Observation weight in the weighted median: `w_j = c_j ln(1 + |V(v)|)`, given the voxel's
+/// [`view_term`] (one logarithm per voxel, not per observation).
+pub fn observation_weight(conf: f32, view_term: f64) -> f32 {
+    (conf as f64 * view_term) as f32
 }
 
 /// Half-width of the band a view's value must stay in around the consensus to get a target:
@@ -78,7 +79,7 @@ mod tests {
     #[test]
     fn weights_by_hand() {
         // 3 views: ln 4 = 1.3862944; confidence 2 -> 2.7725887.
-        assert!((observation_weight(2.0, 3) - 2.772_588_7).abs() < 1e-6);
+        assert!((observation_weight(2.0, view_term(3)) - 2.772_588_7).abs() < 1e-6);
         // Sigmas 0.1, 0.2, 0.3 -> mean 0.2 -> ln 4 / 0.2 = 6.931472.
         assert!((target_weight(3, &[0.1, 0.2, 0.3], 0.01) - 6.931_472).abs() < 1e-5);
         // All agree (sigma 0): the floor 0.01 gives ln 4 / 0.01 = 138.62944.
