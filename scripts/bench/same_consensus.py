@@ -3,8 +3,9 @@ metadata, the summary's timings aside. For checking that a speed change changed 
 
 Files of different formats are compared on what they share: format 2 dropped
 `{m}_target_view` (checked here to be the view that `{m}_target_offsets` gives each row) and
-stores integer `{m}_target_pixel` as u16 (compared as the f32 values format 1 holds); the
-`format` entry itself is then reported, not counted as a difference.
+stores integer `{m}_target_pixel` as u16 (compared as the f32 values format 1 holds); format 3
+stores `{m}_target_voxels` as u16 where they fit (compared as u32); the `format` entry itself
+is then reported, not counted as a difference.
 
     python3 scripts/bench/same_consensus.py a.safetensors b.safetensors
 """
@@ -31,8 +32,8 @@ def read(path):
 
 
 def canonical(meta, tensors):
-    """Format-1 tensors of a file of either format: target views checked and dropped, pixels
-    as f32."""
+    """Format-1 tensors of a file of any format: target views checked and dropped, pixels as
+    f32, voxel counts as u32."""
     out = dict(tensors)
     for name in [n for n in tensors if n.endswith("_target_view")]:
         dtype, shape, data = out.pop(name)
@@ -46,6 +47,9 @@ def canonical(meta, tensors):
         if name.endswith("_target_pixel") and dtype == "U16":
             values = struct.unpack(f"<{len(data) // 2}H", data)
             out[name] = ("F32", shape, struct.pack(f"<{len(values)}f", *values))
+        if name.endswith("_target_voxels") and dtype == "U16":
+            values = struct.unpack(f"<{len(data) // 2}H", data)
+            out[name] = ("U32", shape, struct.pack(f"<{len(values)}I", *values))
     meta = dict(meta)
     meta.pop("format", None)
     return meta, out
