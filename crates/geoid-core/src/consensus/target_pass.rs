@@ -356,9 +356,11 @@ fn view_targets_in(
     }
     for (c, index) in cells.index.chunks(CHUNK).enumerate() {
         let m = index.len();
-        for (j, idx) in index.iter().enumerate() {
-            for (axis, &i) in centre.iter_mut().zip(idx) {
-                axis[j] = (i as f64 + 0.5) * cells.size;
+        // Axis by axis: one loop per axis vectorises, where one over the voxels writing all
+        // three axes did not.
+        for (k, axis) in centre.iter_mut().enumerate() {
+            for (c, idx) in axis[..m].iter_mut().zip(index) {
+                *c = (idx[k] as f64 + 0.5) * cells.size;
             }
         }
         let points = [&centre[0][..m], &centre[1][..m], &centre[2][..m]];
