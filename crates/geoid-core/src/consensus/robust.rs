@@ -18,20 +18,25 @@ pub fn weighted_median(items: &mut [(f32, f32)]) -> Option<f32> {
         return None;
     }
     items.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    Some(weighted_median_of_sorted(items))
+}
+
+/// [`weighted_median`] of items already sorted by (value, weight), not empty.
+fn weighted_median_of_sorted(items: &[(f32, f32)]) -> f32 {
     let total: f64 = items.iter().map(|x| x.1.max(0.0) as f64).sum();
     if total <= 0.0 {
         let mut v: Vec<f32> = items.iter().map(|x| x.0).collect();
-        return median(&mut v);
+        return median(&mut v).expect("not empty");
     }
     let half = 0.5 * total;
     let mut acc = 0.0f64;
     for &(v, w) in items.iter() {
         acc += w.max(0.0) as f64;
         if acc >= half {
-            return Some(v);
+            return v;
         }
     }
-    items.last().map(|x| x.0)
+    items[items.len() - 1].0
 }
 
 /// `1.4826 * median |y - centre|` (eq. 1's sigma). `scratch` is overwritten.
@@ -69,23 +74,7 @@ pub fn median_and_mad(items: &mut [(f32, f32)], scratch: &mut Vec<f32>) -> (f32,
     for (item, &k) in items.iter_mut().zip(&keys[..n]) {
         *item = (from_order_key((k >> 32) as u32), from_order_key(k as u32));
     }
-    let total: f64 = items.iter().map(|x| x.1.max(0.0) as f64).sum();
-    let s = if total <= 0.0 {
-        let mut v: Vec<f32> = items.iter().map(|x| x.0).collect();
-        median(&mut v).unwrap_or(f32::NAN)
-    } else {
-        let half = 0.5 * total;
-        let mut acc = 0.0f64;
-        let mut s = items[n - 1].0;
-        for &(v, w) in items.iter() {
-            acc += w.max(0.0) as f64;
-            if acc >= half {
-                s = v;
-                break;
-            }
-        }
-        s
-    };
+    let s = weighted_median_of_sorted(items);
     let mut dev = [0u32; SMALL];
     for (d, x) in dev.iter_mut().zip(items.iter()) {
         *d = order_key((x.0 - s).abs());
@@ -112,6 +101,7 @@ fn order_key(x: f32) -> u32 {
     b ^ ((((b as i32) >> 31) as u32) | 0x8000_0000)
 }
 
+/// The f32 of an [`order_key`].
 #[inline(always)]
 fn from_order_key(k: u32) -> f32 {
     f32::from_bits(if k & 0x8000_0000 != 0 {
@@ -222,7 +212,6 @@ mod tests {
     fn median_and_mad_is_the_weighted_median_and_scaled_mad() {
         let mut r = crate::rng::SplitMix64::new(17);
         let mut scratch = Vec::new();
-        let mut checked = 0;
         for trial in 0..20_000 {
             let n = 1 + trial % 20;
             let levels = [0.0f32, -0.0, 0.25, 0.5, 1.0, -0.75];
@@ -253,9 +242,7 @@ mod tests {
                 (s2.to_bits(), spread2.to_bits()),
                 "{items:?}"
             );
-            checked += 1;
         }
-        assert_eq!(checked, 20_000);
         assert_eq!(median_and_mad(&mut [], &mut scratch).1, 0.0);
         assert!(median_and_mad(&mut [], &mut scratch).0.is_nan());
         // By hand: sorted 1 (w 1), 2 (w 1), 3 (w 3), half of 5 reached at 3; deviations
