@@ -141,6 +141,58 @@ fn consensus_file_round_trips_with_summary() {
     );
 }
 
+/// A consensus file of format 3 rewritten as format 2 would have held it: the voxel counts
+/// behind the targets as u32.
+fn as_format_2(bytes: &[u8]) -> Vec<u8> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let data = &bytes[8 + n..];
+    let mut names: Vec<String> = header
+        .keys()
+        .filter(|k| *k != "__metadata__")
+        .cloned()
+        .collect();
+    names.sort_by_key(|k| header[k]["data_offsets"][0].as_u64().unwrap());
+    let mut out = Vec::new();
+    let mut widened = 0;
+    for name in names {
+        let t = &mut header[&name];
+        let [a, b] = [0, 1].map(|i| t["data_offsets"][i].as_u64().unwrap() as usize);
+        let start = out.len();
+        if name.ends_with("_target_voxels") && t["dtype"] == "U16" {
+            for c in data[a..b].chunks_exact(2) {
+                out.extend_from_slice(&(u16::from_le_bytes([c[0], c[1]]) as u32).to_le_bytes());
+            }
+            t["dtype"] = "U32".into();
+            widened += 1;
+        } else {
+            out.extend_from_slice(&data[a..b]);
+        }
+        t["data_offsets"] = serde_json::json!([start, out.len()]);
+    }
+    assert_eq!(widened, 3, "the three modalities' counts were u16");
+    header["__metadata__"]["format"] = "geoid-consensus-2".into();
+    let mut h = serde_json::to_vec(&header).unwrap();
+    while !h.len().is_multiple_of(8) {
+        h.push(b' ');
+    }
+    [(h.len() as u64).to_le_bytes().to_vec(), h, out].concat()
+}
+
+#[test]
+fn a_format_2_file_reads_as_the_same_consensus() {
+    let scene = small(4);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("c.safetensors");
+    file::write(&path, &default_consensus(&scene)).unwrap();
+    let old = dir.path().join("old.safetensors");
+    std::fs::write(&old, as_format_2(&std::fs::read(&path).unwrap())).unwrap();
+    let (new, old) = (file::read(&path).unwrap(), file::read(&old).unwrap());
+    assert!(new.targets.iter().all(|t| t.total() > 100));
+    assert_eq!(new, old);
+}
+
 #[test]
 fn consensus_files_with_targets_off_the_grid_or_not_numbers_are_refused() {
     let scene = small(4);
