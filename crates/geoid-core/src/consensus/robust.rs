@@ -54,7 +54,7 @@ fn scaled_median(deviations: &mut [f32]) -> f32 {
 /// Eq. 1 for one channel of one voxel: `(weighted_median(items), scaled_mad(values, it))`,
 /// NaN and 0 for an empty set, where `values` are the items' values. The same numbers to the
 /// bit; a voxel holds a handful of observations (three on average at 16 views), and for up to
-/// [`SMALL`] of them the (value, weight) pairs are sorted as one integer key each by insertion
+/// 16 of them (`SMALL`) the (value, weight) pairs are sorted as one integer key each by insertion
 /// in registers instead of through the general sort's comparator, and the deviations likewise
 /// for their median (at 16 views the two sorts were a seventh of the run's CPU time).
 /// `items` is reordered; `scratch` is overwritten.
