@@ -106,7 +106,8 @@ pub fn to_index(x: f64) -> usize {
 pub fn floor_to_i64(x: f64) -> Option<i64> {
     const LIMIT: f64 = (1u64 << 62) as f64;
     let t = x as i64;
-    let floor = t - ((t as f64) > x) as i64;
+    // `as` saturates out of range, where the step down may wrap: that value is not returned.
+    let floor = t.wrapping_sub(((t as f64) > x) as i64);
     (x.abs() < LIMIT).then_some(floor)
 }
 
