@@ -84,10 +84,67 @@ pub struct PixelIndex {
     /// draws them nearer to it while keeping every step for guidance to act on.
     #[serde(default = "unit_noise_scale")]
     pub default_noise_scale: f64,
+    /// An edge-aware smoothing of the final maps, guided by the photo (absent: none). One
+    /// sample of a small model carries per-pixel colour noise that the truth does not have;
+    /// the guided filter averages it away within the regions the photo shows as one surface
+    /// and keeps the edges the photo has.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_filter: Option<GuidedFilter>,
 }
 
 fn unit_noise_scale() -> f64 {
     1.0
+}
+
+/// The guided filter of He, Sun and Tang (ECCV 2010) with the photo's grey level as the
+/// guide: per window of `(2 radius + 1)^2` processing pixels, each output channel is the
+/// linear function of the guide that best fits it, regularised by `eps` (on the guide's
+/// [-1, 1] scale: windows whose guide varies by less than about sqrt(eps) are flattened).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GuidedFilter {
+    /// Half the window's side, in processing pixels.
+    pub radius: i64,
+    /// The regulariser on the guide's variance.
+    pub eps: f64,
+}
+
+impl GuidedFilter {
+    /// `x` [B, C, H, W] filtered with `guide` [B, 3, H, W] (its channel mean as the grey
+    /// level).
+    pub fn apply(&self, x: &Tensor, guide: &Tensor) -> Tensor {
+        let k = 2 * self.radius + 1;
+        let mean = |t: &Tensor| {
+            t.avg_pool2d(
+                [k, k],
+                [1, 1],
+                [self.radius, self.radius],
+                false,
+                false,
+                None,
+            )
+        };
+        let x = x.to_kind(Kind::Float);
+        let g = guide.to_kind(Kind::Float).mean_dim(1, true, Kind::Float);
+        let (mean_g, mean_x) = (mean(&g), mean(&x));
+        let var_g = mean(&(&g * &g)) - &mean_g * &mean_g;
+        let cov = mean(&(&g * &x)) - &mean_g * &mean_x;
+        let a = cov / (var_g + self.eps);
+        let b = &mean_x - &a * &mean_g;
+        mean(&a) * g + mean(&b)
+    }
+
+    fn check(&self, path: &Path) -> Result<()> {
+        if self.radius < 1 || self.radius > 16 || !(self.eps.is_finite() && self.eps > 0.0) {
+            return Err(Error::format(
+                path,
+                format!(
+                    "output_filter {{radius {}, eps {}}}: the radius must be 1 to 16 processing pixels and eps a positive number",
+                    self.radius, self.eps
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// A loaded pixel-space intrinsic model.
@@ -102,6 +159,8 @@ pub struct PixelIid {
     pub default_resolution: i64,
     /// The model's default factor on the initial noise.
     pub default_noise_scale: f64,
+    /// Its smoothing of the final maps, if any.
+    pub output_filter: Option<GuidedFilter>,
     /// Where it was loaded from.
     pub root: PathBuf,
     device: Device,
@@ -161,6 +220,9 @@ impl PixelIid {
                 ),
             ));
         }
+        if let Some(f) = &index.output_filter {
+            f.check(&index_path)?;
+        }
         let unet = components::unet(&root.join("unet"), None, device, precision)?;
         let cfg = &unet.model.config;
         if cfg.in_channels != IMAGE_CHANNELS + PREDICTION_CHANNELS
@@ -188,6 +250,7 @@ impl PixelIid {
             default_steps: index.default_denoising_steps,
             default_resolution: index.default_processing_resolution,
             default_noise_scale: index.default_noise_scale,
+            output_filter: index.output_filter,
             root: root.to_path_buf(),
             device,
             kind: precision.kind(),
@@ -404,12 +467,65 @@ mod tests {
         assert_eq!(f32::try_from(maps[2].flatten(0, -1).get(0)).unwrap(), 0.0);
     }
 
+    /// The guided filter by hand: a constant map stays constant; where the guide is flat it is
+    /// the window mean of the window means (here a 1 x 3 row, radius 1: borders average over
+    /// what is inside); a map that is the guide itself keeps its step within eps.
+    #[test]
+    fn guided_filter_by_hand() {
+        let f = GuidedFilter {
+            radius: 1,
+            eps: 1e-4,
+        };
+        let flat = Tensor::zeros([1, 3, 1, 3], (Kind::Float, Device::Cpu));
+        let x = Tensor::from_slice(&[0.0f32, 3.0, 6.0]).reshape([1, 1, 1, 3]);
+        // Window means 1.5, 3, 4.5; their window means 2.25, 3, 3.75.
+        let got = Vec::<f32>::try_from(f.apply(&x, &flat).flatten(0, -1)).unwrap();
+        for (g, want) in got.iter().zip([2.25f32, 3.0, 3.75]) {
+            assert!((g - want).abs() < 1e-5, "{got:?}");
+        }
+        let constant = Tensor::full([1, 2, 4, 4], 0.3, (Kind::Float, Device::Cpu));
+        let guide = Tensor::rand([1, 3, 4, 4], (Kind::Float, Device::Cpu));
+        let max = f64::try_from((f.apply(&constant, &guide) - 0.3).abs().max()).unwrap();
+        assert!(max < 1e-6, "{max}");
+        // A step from -1 to 1 in the guide and in the map: kept to within 1e-3 everywhere.
+        let row: Vec<f32> = (0..8).map(|i| if i < 4 { -1.0 } else { 1.0 }).collect();
+        let step = Tensor::from_slice(&row).reshape([1, 1, 1, 8]);
+        let guide = step.repeat([1, 3, 1, 1]);
+        let err = f64::try_from((f.apply(&step, &guide) - &step).abs().max()).unwrap();
+        assert!(err < 1e-3, "{err}");
+        assert!(f.check(Path::new("m")).is_ok());
+        for bad in [(0, 0.01), (1, 0.0), (1, f64::NAN), (17, 0.01)] {
+            let g = GuidedFilter {
+                radius: bad.0,
+                eps: bad.1,
+            };
+            assert!(g.check(Path::new("m")).is_err(), "{bad:?}");
+        }
+    }
+
     #[test]
     fn a_folder_without_a_noise_scale_samples_as_trained() {
         let older = r#"{"_class_name": "GeoidPixelIntrinsicsPipeline",
             "default_denoising_steps": 10, "default_processing_resolution": 96}"#;
         let index: PixelIndex = serde_json::from_str(older).unwrap();
         assert_eq!(index.default_noise_scale, 1.0);
+        // Nor an output filter: none, and none written back.
+        assert_eq!(index.output_filter, None);
+        assert!(!serde_json::to_string(&index)
+            .unwrap()
+            .contains("output_filter"));
+        let filtered = older.replace(
+            "96}",
+            r#"96, "output_filter": {"radius": 1, "eps": 0.001}}"#,
+        );
+        let index: PixelIndex = serde_json::from_str(&filtered).unwrap();
+        assert_eq!(
+            index.output_filter,
+            Some(GuidedFilter {
+                radius: 1,
+                eps: 0.001
+            })
+        );
         let embedded: PixelIndex = serde_json::from_slice(EMBEDDED[0].1).unwrap();
         assert_eq!(embedded.default_noise_scale, 0.9);
     }

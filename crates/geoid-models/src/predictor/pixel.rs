@@ -118,6 +118,11 @@ impl IntrinsicModel for PixelIid {
         _batch: usize,
     ) -> Result<Vec<Vec<Map>>> {
         let decoded = ensemble_median(&self.decode(x), prepared.views(), members as i64)?;
+        let decoded = match &self.output_filter {
+            // Back into the maps' [0, 1]: a fitted line can overshoot near an edge.
+            Some(f) => tch::no_grad(|| f.apply(&decoded, &prepared.condition).clamp(0.0, 1.0)),
+            None => decoded,
+        };
         let out = self.finish(&decoded, prepared.grid, size)?;
         (0..prepared.views())
             .map(|b| Ok(pixel_maps(&out.get(b))?.into()))

@@ -216,6 +216,7 @@ pub fn write_model(out: &Path, ema: &nn::VarStore, cfg: &TrainConfig) -> Result<
         default_processing_resolution: cfg.default_resolution,
         // A freshly trained model samples as trained until its scale is tuned.
         default_noise_scale: 1.0,
+        output_filter: None,
     };
     write(&out.join("model_index.json"), json(&index)?)?;
     write(
