@@ -484,7 +484,11 @@ mod tests {
             assert!((g - want).abs() < 1e-5, "{got:?}");
         }
         let constant = Tensor::full([1, 2, 4, 4], 0.3, (Kind::Float, Device::Cpu));
-        let guide = Tensor::rand([1, 3, 4, 4], (Kind::Float, Device::Cpu));
+        // A fixed, uneven guide: every window's variance is far above eps, so the slopes
+        // fitted to the constant are rounding (about 1e-8 over a variance near 0.3).
+        let guide = Tensor::arange(48, (Kind::Float, Device::Cpu))
+            .sin()
+            .reshape([1, 3, 4, 4]);
         let max = f64::try_from((f.apply(&constant, &guide) - 0.3).abs().max()).unwrap();
         assert!(max < 1e-6, "{max}");
         // A step from -1 to 1 in the guide and in the map: kept to within 1e-3 everywhere.
