@@ -532,5 +532,12 @@ mod tests {
         );
         let embedded: PixelIndex = serde_json::from_slice(EMBEDDED[0].1).unwrap();
         assert_eq!(embedded.default_noise_scale, 0.9);
+        assert_eq!(
+            embedded.output_filter,
+            Some(GuidedFilter {
+                radius: 1,
+                eps: 0.001
+            })
+        );
     }
 }
