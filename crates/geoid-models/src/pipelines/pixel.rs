@@ -106,40 +106,58 @@ pub struct GuidedFilter {
     pub radius: i64,
     /// The regulariser on the guide's variance.
     pub eps: f64,
+    /// Half the window's side for the albedo's chroma (its channels less their mean), when
+    /// it differs (absent: `radius`). A small model's colour noise comes in blotches a few
+    /// pixels wide, wider than the window that keeps the grey level's detail; the true
+    /// albedo's colour varies less within a surface than its brightness does.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chroma_radius: Option<i64>,
 }
 
 impl GuidedFilter {
     /// `x` [B, C, H, W] filtered with `guide` [B, 3, H, W] (its channel mean as the grey
-    /// level).
+    /// level); with a [`GuidedFilter::chroma_radius`], channels 0..3 are the albedo.
     pub fn apply(&self, x: &Tensor, guide: &Tensor) -> Tensor {
-        let k = 2 * self.radius + 1;
-        let mean = |t: &Tensor| {
-            t.avg_pool2d(
-                [k, k],
-                [1, 1],
-                [self.radius, self.radius],
-                false,
-                false,
-                None,
-            )
-        };
         let x = x.to_kind(Kind::Float);
         let g = guide.to_kind(Kind::Float).mean_dim(1, true, Kind::Float);
-        let (mean_g, mean_x) = (mean(&g), mean(&x));
-        let var_g = mean(&(&g * &g)) - &mean_g * &mean_g;
-        let cov = mean(&(&g * &x)) - &mean_g * &mean_x;
+        match self.chroma_radius {
+            Some(rc) if rc != self.radius && x.size()[1] >= 3 => {
+                // The filter is linear in `x` for a fixed guide, so brightness and chroma
+                // filtered apart sum to the whole filtered at one radius when rc = radius.
+                let albedo = x.narrow(1, 0, 3);
+                let grey = albedo.mean_dim(1, true, Kind::Float);
+                let chroma = &albedo - &grey;
+                let rest = x.narrow(1, 3, x.size()[1] - 3);
+                let albedo = self.filter(self.radius, &grey, &g) + self.filter(rc, &chroma, &g);
+                Tensor::cat(&[albedo, self.filter(self.radius, &rest, &g)], 1)
+            }
+            _ => self.filter(self.radius, &x, &g),
+        }
+    }
+
+    fn filter(&self, radius: i64, x: &Tensor, g: &Tensor) -> Tensor {
+        let k = 2 * radius + 1;
+        let mean = |t: &Tensor| t.avg_pool2d([k, k], [1, 1], [radius, radius], false, false, None);
+        let (mean_g, mean_x) = (mean(g), mean(x));
+        let var_g = mean(&(g * g)) - &mean_g * &mean_g;
+        let cov = mean(&(g * x)) - &mean_g * &mean_x;
         let a = cov / (var_g + self.eps);
         let b = &mean_x - &a * &mean_g;
         mean(&a) * g + mean(&b)
     }
 
     fn check(&self, path: &Path) -> Result<()> {
-        if self.radius < 1 || self.radius > 16 || !(self.eps.is_finite() && self.eps > 0.0) {
+        let radius_ok = |r: i64| (1..=16).contains(&r);
+        let valid = radius_ok(self.radius)
+            && self.chroma_radius.is_none_or(radius_ok)
+            && self.eps.is_finite()
+            && self.eps > 0.0;
+        if !valid {
             return Err(Error::format(
                 path,
                 format!(
-                    "output_filter {{radius {}, eps {}}}: the radius must be 1 to 16 processing pixels and eps a positive number",
-                    self.radius, self.eps
+                    "output_filter {{radius {}, eps {}, chroma_radius {:?}}}: each radius must be 1 to 16 processing pixels and eps a positive number",
+                    self.radius, self.eps, self.chroma_radius
                 ),
             ));
         }
@@ -475,6 +493,7 @@ mod tests {
         let f = GuidedFilter {
             radius: 1,
             eps: 1e-4,
+            chroma_radius: None,
         };
         let flat = Tensor::zeros([1, 3, 1, 3], (Kind::Float, Device::Cpu));
         let x = Tensor::from_slice(&[0.0f32, 3.0, 6.0]).reshape([1, 1, 1, 3]);
@@ -502,9 +521,88 @@ mod tests {
             let g = GuidedFilter {
                 radius: bad.0,
                 eps: bad.1,
+                chroma_radius: None,
             };
             assert!(g.check(Path::new("m")).is_err(), "{bad:?}");
         }
+    }
+
+    /// The chroma radius: at the grey level's radius it is the plain filter; wider, it leaves
+    /// a grey albedo and the other channels as they were and smooths only colour.
+    #[test]
+    fn guided_filter_chroma_radius_by_hand() {
+        let plain = GuidedFilter {
+            radius: 1,
+            eps: 1e-3,
+            chroma_radius: None,
+        };
+        let same = GuidedFilter {
+            chroma_radius: Some(1),
+            ..plain
+        };
+        let wide = GuidedFilter {
+            chroma_radius: Some(3),
+            ..plain
+        };
+        let cpu = (Kind::Float, Device::Cpu);
+        let x = Tensor::arange(5 * 64, cpu).cos().reshape([1, 5, 8, 8]);
+        let guide = Tensor::arange(3 * 64, cpu).sin().reshape([1, 3, 8, 8]);
+        let diff = |a: &Tensor, b: &Tensor| f64::try_from((a - b).abs().max()).unwrap();
+        // Linear in the map: apart and together agree to f32 rounding of values near 1.
+        assert!(diff(&same.apply(&x, &guide), &plain.apply(&x, &guide)) < 1e-5);
+        // A grey albedo (three equal channels) has no chroma: the wide form changes nothing.
+        let grey = Tensor::cat(
+            &[x.narrow(1, 0, 1).repeat([1, 3, 1, 1]), x.narrow(1, 3, 2)],
+            1,
+        );
+        assert!(diff(&wide.apply(&grey, &guide), &plain.apply(&grey, &guide)) < 1e-5);
+        // Colour on a flat guide: the mean of 7 x 7 window means (radius 3) of the chroma, plus
+        // the 3 x 3 one of the grey level. One red pixel (1, 0, 0) in the middle of a 1 x 7
+        // row: grey 1/3 there, chroma (2/3, -1/3, -1/3); at radius 3 every window holds it,
+        // so the chroma everywhere is its share over the window's pixels inside the row.
+        let flat = Tensor::zeros([1, 3, 1, 7], cpu);
+        let mut red = vec![0f32; 5 * 7];
+        red[3] = 1.0;
+        let red = Tensor::from_slice(&red).reshape([1, 5, 1, 7]);
+        let out = wide.apply(&red, &flat);
+        let r = Vec::<f32>::try_from(out.narrow(1, 0, 1).flatten(0, -1)).unwrap();
+        let g = Vec::<f32>::try_from(out.narrow(1, 1, 1).flatten(0, -1)).unwrap();
+        // Window means of the chroma at radius 3: (2/3) / (pixels of the window in the row),
+        // 4, 5, 6, 7, 6, 5, 4 pixels from the left; their window means again.
+        let n = [4.0f32, 5.0, 6.0, 7.0, 6.0, 5.0, 4.0];
+        let m1: Vec<f32> = n.iter().map(|k| 2.0 / 3.0 / k).collect();
+        let m2: Vec<f32> = (0..7usize)
+            .map(|i| {
+                let w = i.saturating_sub(3)..(i + 4).min(7);
+                m1[w.clone()].iter().sum::<f32>() / w.len() as f32
+            })
+            .collect();
+        // The grey level at radius 1: 1/3 at the middle, window means 0, 1/9, 1/9, 1/9, ...
+        let grey_at = |i: usize| -> f32 {
+            let mean1 = |j: usize| -> f32 {
+                let w = j.saturating_sub(1)..(j + 2).min(7);
+                let s = w
+                    .clone()
+                    .map(|k| if k == 3 { 1.0 / 3.0 } else { 0.0 })
+                    .sum::<f32>();
+                s / w.len() as f32
+            };
+            let w = i.saturating_sub(1)..(i + 2).min(7);
+            w.clone().map(mean1).sum::<f32>() / w.len() as f32
+        };
+        for i in 0..7 {
+            assert!((r[i] - (grey_at(i) + m2[i])).abs() < 1e-6, "{i}: {r:?}");
+            assert!(
+                (g[i] - (grey_at(i) - m2[i] / 2.0)).abs() < 1e-6,
+                "{i}: {g:?}"
+            );
+        }
+        let bad = GuidedFilter {
+            chroma_radius: Some(0),
+            ..plain
+        };
+        assert!(bad.check(Path::new("m")).is_err());
+        assert!(wide.check(Path::new("m")).is_ok());
     }
 
     #[test]
@@ -527,7 +625,8 @@ mod tests {
             index.output_filter,
             Some(GuidedFilter {
                 radius: 1,
-                eps: 0.001
+                eps: 0.001,
+                chroma_radius: None,
             })
         );
         let embedded: PixelIndex = serde_json::from_slice(EMBEDDED[0].1).unwrap();
@@ -536,7 +635,8 @@ mod tests {
             embedded.output_filter,
             Some(GuidedFilter {
                 radius: 1,
-                eps: 0.001
+                eps: 0.001,
+                chroma_radius: None,
             })
         );
     }
