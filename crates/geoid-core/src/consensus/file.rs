@@ -33,8 +33,9 @@ const FORMAT_2: &str = "geoid-consensus-2";
 /// Metadata key of the depth grids.
 const GEOMETRY_VIEWS_KEY: &str = "geometry_views";
 
-fn to_i32(v: &[u32]) -> Vec<i32> {
-    v.iter().map(|&x| x as i32).collect()
+/// Counts as the i32 the file stores, in place: the same bits as `x as i32` per value.
+fn as_i32(v: &[u32]) -> &[i32] {
+    bytemuck::cast_slice(v)
 }
 
 /// Writes the consensus atomically (its summary's counts go into the metadata too; the JSON next
@@ -45,9 +46,10 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
     let n = c.len();
     let s = c.views.len();
     let centre: Vec<f32> = (0..n).flat_map(|v| c.centre(v).map(|x| x as f32)).collect();
-    let n_views = to_i32(&c.n_views);
-    let n_points = to_i32(&c.n_points);
-    let heldout: Vec<u8> = c.heldout.iter().map(|&h| h as u8).collect();
+    let n_views = as_i32(&c.n_views);
+    let n_points = as_i32(&c.n_points);
+    // A bool is one byte, 0 or 1.
+    let heldout: &[u8] = bytemuck::cast_slice(&c.heldout);
     let vis = &c.visibility;
     let extrinsic: Vec<f32> = vis.cameras.iter().flat_map(|k| k.extrinsic_f32()).collect();
     let intrinsic: Vec<f32> = vis.cameras.iter().flat_map(|k| k.intrinsic_f32()).collect();
@@ -81,22 +83,16 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
                 .collect()
         })
         .collect();
-    let offsets_i32: Vec<Vec<i32>> = offsets.iter().map(|o| to_i32(o)).collect();
-    let pixels_u16: Vec<Option<Vec<Vec<u16>>>> = c
+    // Whether each modality's pixels and counts fit u16: checked here, narrowed as written.
+    let pixels_u16: Vec<bool> = c
         .targets
         .iter()
-        .map(|t| {
-            t.views
-                .par_iter()
-                .map(|l| integer_pixels(&l.pixel))
-                .collect()
-        })
+        .map(|t| t.views.par_iter().all(|l| integer_pixels(&l.pixel)))
         .collect();
-
-    let voxels_u16: Vec<Option<Vec<Vec<u16>>>> = c
+    let voxels_u16: Vec<bool> = c
         .targets
         .iter()
-        .map(|t| t.views.par_iter().map(|l| u16_counts(&l.voxels)).collect())
+        .map(|t| t.views.par_iter().all(|l| u16_counts(&l.voxels)))
         .collect();
 
     let mut out = SafetensorsWriter::new();
@@ -107,9 +103,9 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
         TensorData::I32(c.voxel_index.as_flattened()),
     );
     out.add("voxel_center", &[n, 3], TensorData::F32(&centre));
-    out.add("voxel_views", &[n], TensorData::I32(&n_views));
-    out.add("voxel_points", &[n], TensorData::I32(&n_points));
-    out.add("voxel_heldout", &[n], TensorData::U8(&heldout));
+    out.add("voxel_views", &[n], TensorData::I32(n_views));
+    out.add("voxel_points", &[n], TensorData::I32(n_points));
+    out.add("voxel_heldout", &[n], TensorData::U8(heldout));
     for (mc, (vn, sn)) in c.modalities.iter().zip(&names) {
         let ch = mc.modality.channels();
         out.add(vn, &[n, ch], TensorData::F32(&mc.value));
@@ -119,24 +115,21 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
         let names = &target_names[k];
         let total = t.total();
         let ch = t.modality.channels();
-        out.add(&names[0], &[s + 1], TensorData::I32(&offsets_i32[k]));
-        let pixel = match &pixels_u16[k] {
-            Some(views) => TensorData::U16Parts(views.iter().map(|v| &v[..]).collect()),
-            None => TensorData::F32Parts(
-                t.views
-                    .iter()
-                    .map(|l| bytemuck::cast_slice(&l.pixel[..]))
-                    .collect(),
-            ),
+        out.add(&names[0], &[s + 1], TensorData::I32(as_i32(&offsets[k])));
+        let pixel_parts = || t.views.iter().map(|l| l.pixel.as_flattened());
+        let pixel = match pixels_u16[k] {
+            true => TensorData::F32AsU16Parts(pixel_parts().collect()),
+            false => TensorData::F32Parts(pixel_parts().collect()),
         };
         out.add(&names[1], &[total, 2], pixel);
         let value = t.views.iter().map(|l| &l.value[..]).collect();
         out.add(&names[2], &[total, ch], TensorData::F32Parts(value));
         let weight = t.views.iter().map(|l| &l.weight[..]).collect();
         out.add(&names[3], &[total], TensorData::F32Parts(weight));
-        let voxels = match &voxels_u16[k] {
-            Some(views) => TensorData::U16Parts(views.iter().map(|v| &v[..]).collect()),
-            None => TensorData::U32Parts(t.views.iter().map(|l| &l.voxels[..]).collect()),
+        let voxel_parts = t.views.iter().map(|l| &l.voxels[..]).collect();
+        let voxels = match voxels_u16[k] {
+            true => TensorData::U32AsU16Parts(voxel_parts),
+            false => TensorData::U32Parts(voxel_parts),
         };
         out.add(&names[4], &[total], voxels);
     }
@@ -170,22 +163,22 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
     out.write(path)
 }
 
-/// The pixels as u16 pairs when every one is an integer in u16 range (exactly representable,
-/// so reading them back as f32 gives the same numbers), else `None`.
-fn integer_pixels(pixel: &[[f32; 2]]) -> Option<Vec<u16>> {
-    let xs = pixel.as_flattened();
-    // One branch-free test over all, then the conversion: at 5 M targets a per-value early
-    // exit cost more than the rare file that needs f32 pixels saves. `as u16` saturates (NaN
-    // to 0), so it gives `x` back exactly when `x` is an integer in range; `fract` would be a
-    // libm call per value on the x86-64 baseline.
-    let integer = xs.iter().fold(true, |ok, &x| ok & (x as u16 as f32 == x));
-    integer.then(|| xs.iter().map(|&x| x as u16).collect())
+/// Whether every pixel coordinate is an integer in u16 range (exactly representable, so that
+/// reading them back as f32 gives the same numbers).
+fn integer_pixels(pixel: &[[f32; 2]]) -> bool {
+    // One branch-free test over all: at 5 M targets a per-value early exit cost more than the
+    // rare file that needs f32 pixels saves. `as u16` saturates (NaN to 0), so it gives `x`
+    // back exactly when `x` is an integer in range; `fract` would be a libm call per value on
+    // the x86-64 baseline.
+    pixel
+        .as_flattened()
+        .iter()
+        .fold(true, |ok, &x| ok & (x as u16 as f32 == x))
 }
 
-/// The counts as u16 when every one fits, else `None`.
-fn u16_counts(counts: &[u32]) -> Option<Vec<u16>> {
-    let max = counts.iter().copied().fold(0, u32::max);
-    (max <= u16::MAX as u32).then(|| counts.iter().map(|&c| c as u16).collect())
+/// Whether every count fits u16.
+fn u16_counts(counts: &[u32]) -> bool {
+    counts.iter().copied().fold(0, u32::max) <= u32::from(u16::MAX)
 }
 
 /// Writes the JSON summary next to a consensus file (same path, `.json`), atomically.
@@ -434,8 +427,7 @@ mod tests {
 
     #[test]
     fn integer_pixels_only_when_every_one_is_an_integer_in_range() {
-        let whole = [[0.0, 3.0], [65535.0, -0.0]];
-        assert_eq!(integer_pixels(&whole), Some(vec![0, 3, 65535, 0]));
+        assert!(integer_pixels(&[[0.0, 3.0], [65535.0, -0.0]]));
         for odd in [
             2.5,
             -1.0,
@@ -444,14 +436,14 @@ mod tests {
             f32::INFINITY,
             1.0 + f32::EPSILON,
         ] {
-            assert_eq!(integer_pixels(&[[1.0, 2.0], [odd, 4.0]]), None, "{odd}");
+            assert!(!integer_pixels(&[[1.0, 2.0], [odd, 4.0]]), "{odd}");
         }
     }
 
     #[test]
     fn counts_as_u16_only_when_every_one_fits() {
-        assert_eq!(u16_counts(&[1, 17, 65535]), Some(vec![1, 17, 65535]));
-        assert_eq!(u16_counts(&[1, 65536]), None);
-        assert_eq!(u16_counts(&[]), Some(vec![]));
+        assert!(u16_counts(&[1, 17, 65535]));
+        assert!(!u16_counts(&[1, 65536]));
+        assert!(u16_counts(&[]));
     }
 }

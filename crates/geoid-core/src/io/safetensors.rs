@@ -446,8 +446,14 @@ pub enum TensorData<'a> {
     F32Parts(Vec<&'a [f32]>),
     /// u32 data in several slices, written one after another.
     U32Parts(Vec<&'a [u32]>),
-    /// u16 data in several slices, written one after another.
-    U16Parts(Vec<&'a [u16]>),
+    /// f32 data in several slices, written as u16: every value must be an integer in u16
+    /// range (the caller has checked). Narrowed a block at a time as it is written, so that
+    /// no u16 copy of the whole tensor is made: at 128 views the consensus file's pixel and
+    /// count tensors would be 385 MB of fresh memory, which costs more than the conversion.
+    F32AsU16Parts(Vec<&'a [f32]>),
+    /// u32 data in several slices, written as u16: every value must fit (the caller has
+    /// checked). Narrowed as it is written, like [`TensorData::F32AsU16Parts`].
+    U32AsU16Parts(Vec<&'a [u32]>),
 }
 
 impl TensorData<'_> {
@@ -459,7 +465,7 @@ impl TensorData<'_> {
             TensorData::U8(_) => "U8",
             TensorData::F32Parts(_) => "F32",
             TensorData::U32Parts(_) => "U32",
-            TensorData::U16Parts(_) => "U16",
+            TensorData::F32AsU16Parts(_) | TensorData::U32AsU16Parts(_) => "U16",
         }
     }
 
@@ -471,7 +477,8 @@ impl TensorData<'_> {
             TensorData::U8(d) => d.len(),
             TensorData::F32Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 4,
             TensorData::U32Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 4,
-            TensorData::U16Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 2,
+            TensorData::F32AsU16Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 2,
+            TensorData::U32AsU16Parts(p) => p.iter().map(|d| d.len()).sum::<usize>() * 2,
         }
     }
 
@@ -491,19 +498,31 @@ impl TensorData<'_> {
                     TensorData::U32(d).write_to(w)?;
                 }
             }
-            TensorData::U16Parts(parts) => {
-                for d in parts {
-                    if cfg!(target_endian = "little") {
-                        w.write_all(bytemuck::cast_slice(d))?;
-                    } else {
-                        let bytes: Vec<u8> = d.iter().flat_map(|v| v.to_le_bytes()).collect();
-                        w.write_all(&bytes)?;
-                    }
-                }
-            }
+            // `as u16` is exact on what the callers checked; it would saturate on anything else.
+            TensorData::F32AsU16Parts(parts) => write_narrowed(w, parts, |x| x as u16)?,
+            TensorData::U32AsU16Parts(parts) => write_narrowed(w, parts, |x| x as u16)?,
         }
         Ok(())
     }
+}
+
+/// Writes the values of `parts` one after another as little-endian u16, narrowed by `to_u16`
+/// through a buffer of 64 KiB.
+fn write_narrowed<W: Write, T: Copy>(
+    w: &mut W,
+    parts: &[&[T]],
+    to_u16: impl Fn(T) -> u16,
+) -> std::io::Result<()> {
+    const BLOCK: usize = 32_768;
+    let mut buf: Vec<u8> = Vec::with_capacity(2 * BLOCK);
+    for part in parts {
+        for block in part.chunks(BLOCK) {
+            buf.clear();
+            buf.extend(block.iter().flat_map(|&x| to_u16(x).to_le_bytes()));
+            w.write_all(&buf)?;
+        }
+    }
+    Ok(())
 }
 
 /// Writes 4-byte words little-endian: straight from memory on a little-endian machine, byte
@@ -663,12 +682,16 @@ mod tests {
         let a = [1.5f32, -2.0, 3.25, 0.0, 7.0, 8.0];
         let b = [1i32, -5];
         let c = [0u8, 1, 1];
-        let (d0, d1) = ([0u16, 65535], [7u16, 2, 9]);
+        let (d0, d1) = ([0f32, 65535.0], [7f32, 2.0, 9.0]);
+        let e: Vec<u32> = (0..70_000).map(|i| i % 65_536).collect();
         let mut w = SafetensorsWriter::new();
         w.add("a", &[2, 3], TensorData::F32(&a));
         w.add("b", &[2], TensorData::I32(&b));
         w.add("c", &[3], TensorData::U8(&c));
-        w.add("d", &[5], TensorData::U16Parts(vec![&d0, &d1]));
+        w.add("d", &[5], TensorData::F32AsU16Parts(vec![&d0, &d1]));
+        // Past one block of the narrowing buffer, in two parts.
+        let (e0, e1) = e.split_at(40_000);
+        w.add("e", &[70_000], TensorData::U32AsU16Parts(vec![e0, e1]));
         w.metadata("views", "[]".into());
         w.write(&p).unwrap();
         let mut f = SafetensorsFile::open(&p).unwrap();
@@ -677,6 +700,10 @@ mod tests {
         assert_eq!(f.read_i64("b").unwrap(), (vec![2], vec![1, -5]));
         assert_eq!(f.read_i64("c").unwrap().1, vec![0, 1, 1]);
         assert_eq!(f.read_i64("d").unwrap().1, vec![0, 65535, 7, 2, 9]);
+        let (shape, got) = f.read_i64("e").unwrap();
+        assert_eq!(shape, vec![70_000]);
+        assert!(got.iter().zip(&e).all(|(&g, &x)| g == i64::from(x)));
+        assert_eq!(got[65_536], 0);
         let err = f
             .read_f32_shaped("a", &[Some(3), None])
             .unwrap_err()
