@@ -180,7 +180,11 @@ fn an_ensemble_is_the_per_pixel_median_of_its_members_and_each_member_is_guided_
     let _torch = torch_alone();
     tch::set_num_threads(1);
     tch::manual_seed(7);
-    let model = PixelIid::load(&embedded_root().unwrap(), Device::Cpu, Precision::F32).unwrap();
+    let mut model = PixelIid::load(&embedded_root().unwrap(), Device::Cpu, Precision::F32).unwrap();
+    // The median alone: the embedded model's output filter averages neighbouring pixels of
+    // the median afterwards, which no member's value equals.
+    assert!(model.output_filter.is_some());
+    model.output_filter = None;
     let pass = Pass::joint();
     // 16 x 12 at resolution 16: processed at its size (no resize; the margin of 4 frames it
     // to 24 x 20, a multiple of 4, so no padding), so the maps are the processing grid's
