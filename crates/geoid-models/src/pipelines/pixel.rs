@@ -120,16 +120,19 @@ impl GuidedFilter {
     pub fn apply(&self, x: &Tensor, guide: &Tensor) -> Tensor {
         let x = x.to_kind(Kind::Float);
         let g = guide.to_kind(Kind::Float).mean_dim(1, true, Kind::Float);
+        let channels = x.size()[1];
         match self.chroma_radius {
-            Some(rc) if rc != self.radius && x.size()[1] >= 3 => {
+            Some(rc) if channels >= 3 => {
                 // The filter is linear in `x` for a fixed guide, so brightness and chroma
                 // filtered apart sum to the whole filtered at one radius when rc = radius.
                 let albedo = x.narrow(1, 0, 3);
                 let grey = albedo.mean_dim(1, true, Kind::Float);
                 let chroma = &albedo - &grey;
-                let rest = x.narrow(1, 3, x.size()[1] - 3);
-                let albedo = self.filter(self.radius, &grey, &g) + self.filter(rc, &chroma, &g);
-                Tensor::cat(&[albedo, self.filter(self.radius, &rest, &g)], 1)
+                // The grey level and the other channels at the radius, in one filtering.
+                let rest = x.narrow(1, 3, channels - 3);
+                let at_radius = self.filter(self.radius, &Tensor::cat(&[&grey, &rest], 1), &g);
+                let albedo = at_radius.narrow(1, 0, 1) + self.filter(rc, &chroma, &g);
+                Tensor::cat(&[albedo, at_radius.narrow(1, 1, channels - 3)], 1)
             }
             _ => self.filter(self.radius, &x, &g),
         }
