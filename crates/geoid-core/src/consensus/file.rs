@@ -97,6 +97,7 @@ pub fn write(path: &Path, c: &Consensus) -> Result<()> {
 
     let mut out = SafetensorsWriter::new();
     out.durability(Durability::Renamed);
+    out.direct_io();
     out.add(
         "voxel_index",
         &[n, 3],

@@ -12,6 +12,7 @@
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::Write;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -482,26 +483,83 @@ impl TensorData<'_> {
         }
     }
 
-    fn write_to<W: Write>(&self, w: &mut W) -> std::io::Result<()> {
+    /// Writes bytes `range` of the tensor's little-endian data, converting only the values that
+    /// the range touches.
+    fn write_range<W: Write>(&self, w: &mut W, range: Range<usize>) -> std::io::Result<()> {
+        let mut w = Trim {
+            inner: w,
+            skip: 0,
+            left: range.len(),
+        };
         match self {
-            TensorData::F32(d) => write_words(w, bytemuck::cast_slice(d))?,
-            TensorData::I32(d) => write_words(w, bytemuck::cast_slice(d))?,
-            TensorData::U32(d) => write_words(w, d)?,
-            TensorData::U8(d) => w.write_all(d)?,
+            TensorData::F32(d) => write_words_range(&mut w, &[bytemuck::cast_slice(d)], range),
+            TensorData::I32(d) => write_words_range(&mut w, &[bytemuck::cast_slice(d)], range),
+            TensorData::U32(d) => write_words_range(&mut w, &[d], range),
+            TensorData::U8(d) => w.write_all(&d[range]),
             TensorData::F32Parts(parts) => {
-                for d in parts {
-                    TensorData::F32(d).write_to(w)?;
-                }
+                let words: Vec<&[u32]> = parts.iter().map(|p| bytemuck::cast_slice(p)).collect();
+                write_words_range(&mut w, &words, range)
             }
-            TensorData::U32Parts(parts) => {
-                for d in parts {
-                    TensorData::U32(d).write_to(w)?;
-                }
-            }
+            TensorData::U32Parts(parts) => write_words_range(&mut w, parts, range),
             // `as u16` is exact on what the callers checked; it would saturate on anything else.
-            TensorData::F32AsU16Parts(parts) => write_narrowed(w, parts, |x| x as u16)?,
-            TensorData::U32AsU16Parts(parts) => write_narrowed(w, parts, |x| x as u16)?,
+            TensorData::F32AsU16Parts(parts) => {
+                let sub = sub_parts(parts, range.start / 2, range.end.div_ceil(2));
+                w.skip = range.start % 2;
+                write_narrowed(&mut w, &sub, |x| x as u16)
+            }
+            TensorData::U32AsU16Parts(parts) => {
+                let sub = sub_parts(parts, range.start / 2, range.end.div_ceil(2));
+                w.skip = range.start % 2;
+                write_narrowed(&mut w, &sub, |x| x as u16)
+            }
         }
+    }
+}
+
+/// Bytes `range` of the 4-byte words of `parts`, one after another.
+fn write_words_range<W: Write>(
+    w: &mut Trim<W>,
+    parts: &[&[u32]],
+    range: Range<usize>,
+) -> std::io::Result<()> {
+    let sub = sub_parts(parts, range.start / 4, range.end.div_ceil(4));
+    w.skip = range.start % 4;
+    sub.iter().try_for_each(|d| write_words(w, d))
+}
+
+/// Values `lo..hi` of `parts` taken one after another, as sub-slices of the parts.
+fn sub_parts<'p, T>(parts: &[&'p [T]], lo: usize, hi: usize) -> Vec<&'p [T]> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for part in parts {
+        let end = start + part.len();
+        let (a, b) = (lo.max(start), hi.min(end));
+        if a < b {
+            out.push(&part[a - start..b - start]);
+        }
+        start = end;
+    }
+    out
+}
+
+/// Passes on the bytes written to it after the first `skip`, and at most `left` of them.
+struct Trim<'w, W> {
+    inner: &'w mut W,
+    skip: usize,
+    left: usize,
+}
+
+impl<W: Write> Write for Trim<'_, W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let drop = self.skip.min(buf.len());
+        self.skip -= drop;
+        let keep = (buf.len() - drop).min(self.left);
+        self.inner.write_all(&buf[drop..drop + keep])?;
+        self.left -= keep;
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
         Ok(())
     }
 }
@@ -538,28 +596,6 @@ fn write_words<W: Write>(w: &mut W, words: &[u32]) -> std::io::Result<()> {
     Ok(())
 }
 
-/// Writes into a file at an offset that advances with each write (positional writes, which
-/// threads writing different ranges of one file can issue at once).
-#[cfg(unix)]
-struct At<'f> {
-    file: &'f File,
-    at: u64,
-}
-
-#[cfg(unix)]
-impl Write for At<'_> {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        use std::os::unix::fs::FileExt;
-        let n = self.file.write_at(buf, self.at)?;
-        self.at += n as u64;
-        Ok(n)
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
 /// Collects tensors and metadata, then writes one safetensors file atomically.
 ///
 /// Not the crate's `serialize_to_file`: that wants each tensor as one contiguous slice, so the
@@ -573,6 +609,7 @@ pub struct SafetensorsWriter<'a> {
     tensors: Vec<(String, Vec<usize>, TensorData<'a>)>,
     metadata: BTreeMap<String, String>,
     durability: Durability,
+    direct: bool,
 }
 
 impl<'a> SafetensorsWriter<'a> {
@@ -601,6 +638,12 @@ impl<'a> SafetensorsWriter<'a> {
     /// How durable the write is to be ([`Durability::Synced`] unless set).
     pub fn durability(&mut self, d: Durability) {
         self.durability = d;
+    }
+
+    /// Writes around the page cache where the filesystem allows (see `io::direct`): for a
+    /// large file that no one reads right after.
+    pub fn direct_io(&mut self) {
+        self.direct = true;
     }
 
     /// Writes the file atomically. Tensors are laid out in name order, as the reference does.
@@ -633,41 +676,76 @@ impl<'a> SafetensorsWriter<'a> {
             header.push(b' ');
         }
         let tensors = &self.tensors;
+        let try_direct = self.direct;
         write_atomic_with(path, self.durability, |w| {
-            w.write_all(&(header.len() as u64).to_le_bytes())?;
-            w.write_all(&header)?;
             #[cfg(unix)]
             {
-                // The tensors in parallel, each at its place: copying 150 MB into the page
-                // cache (the consensus file at 16 views) is most of a write, and one core
-                // copies at about half the speed two do.
-                use rayon::prelude::*;
-                w.flush()?;
-                let file: &File = w.get_ref();
-                let mut at = 8 + header.len() as u64;
-                let starts: Vec<u64> = tensors
+                // Segments of the file filled in parallel: copying 150 MB (the consensus file
+                // at 16 views) is most of a write, and one core copies at about half the speed
+                // two do.
+                let mut head = (header.len() as u64).to_le_bytes().to_vec();
+                head.extend_from_slice(&header);
+                let mut at = head.len();
+                let placed: Vec<(Range<usize>, &TensorData)> = tensors
                     .iter()
                     .map(|(_, _, data)| {
                         let start = at;
-                        at += data.byte_len() as u64;
-                        start
+                        at += data.byte_len();
+                        (start..at, data)
                     })
                     .collect();
-                tensors
-                    .par_iter()
-                    .zip(starts)
-                    .try_for_each(|((_, _, data), start)| {
-                        data.write_to(&mut At { file, at: start })
-                    })
+                let fill = |offset: u64, buf: &mut [u8]| {
+                    fill_segment(&head, &placed, offset as usize, buf)
+                };
+                let file: &File = w.get_ref();
+                let direct = crate::io::direct::write_file(
+                    file,
+                    at as u64,
+                    crate::io::direct::SEGMENT,
+                    try_direct,
+                    fill,
+                )?;
+                tracing::debug!("{}: {at} bytes, direct I/O {direct}", path.display());
+                Ok(())
             }
             #[cfg(not(unix))]
             {
+                let _ = try_direct;
+                w.write_all(&(header.len() as u64).to_le_bytes())?;
+                w.write_all(&header)?;
                 for (_, _, data) in tensors {
-                    data.write_to(w)?;
+                    data.write_range(w, 0..data.byte_len())?;
                 }
                 Ok(())
             }
         })
+    }
+}
+
+/// Bytes `offset..offset + buf.len()` of a file that is `head` followed by the tensors at their
+/// places (in order, back to back).
+#[cfg(unix)]
+fn fill_segment(
+    head: &[u8],
+    placed: &[(Range<usize>, &TensorData)],
+    offset: usize,
+    buf: &mut [u8],
+) -> std::io::Result<()> {
+    let end = offset + buf.len();
+    let mut out: &mut [u8] = buf;
+    if offset < head.len() {
+        out.write_all(&head[offset..head.len().min(end)])?;
+    }
+    let first = placed.partition_point(|(r, _)| r.end <= offset);
+    for (r, data) in placed[first..].iter().take_while(|(r, _)| r.start < end) {
+        let (a, b) = (r.start.max(offset), r.end.min(end));
+        data.write_range(&mut out, a - r.start..b - r.start)?;
+    }
+    match out.is_empty() {
+        true => Ok(()),
+        false => Err(std::io::Error::other(
+            "a segment of the file was not filled (the tensors' sizes disagree)",
+        )),
     }
 }
 
@@ -711,6 +789,83 @@ mod tests {
         assert!(err.contains("shape [2, 3], expected [3, *]"), "{err}");
         let err = f.read_f32("missing").unwrap_err().to_string();
         assert!(err.contains("has no tensor `missing`"), "{err}");
+    }
+
+    /// Tensors of every kind at odd offsets, past one direct-I/O segment in all: the same bytes
+    /// around the page cache as through it, and the same from segments of any size.
+    #[cfg(unix)]
+    #[test]
+    fn direct_and_segmented_writes_give_the_same_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let floats: Vec<f32> = (0..1_500_000).map(|i| i as f32 * 0.25 - 7.0).collect();
+        let (f0, f1) = floats.split_at(700_001);
+        let pixels: Vec<f32> = (0..900_001).map(|i| (i % 65_536) as f32).collect();
+        let (p0, p1) = pixels.split_at(3);
+        let counts: Vec<u32> = (0..800_003).map(|i| i * 7 % 65_536).collect();
+        let ints: Vec<i32> = (0..1001).map(|i| i * -3).collect();
+        let bytes = [9u8, 8, 7, 6, 5];
+        let make = || {
+            let mut w = SafetensorsWriter::new();
+            w.add("a_bytes", &[5], TensorData::U8(&bytes));
+            w.add(
+                "b_parts",
+                &[floats.len()],
+                TensorData::F32Parts(vec![f0, f1]),
+            );
+            w.add(
+                "c_pixels",
+                &[pixels.len()],
+                TensorData::F32AsU16Parts(vec![p0, p1]),
+            );
+            w.add(
+                "d_counts",
+                &[counts.len()],
+                TensorData::U32AsU16Parts(vec![&counts]),
+            );
+            w.add("e_ints", &[ints.len()], TensorData::I32(&ints));
+            w.add("f_floats", &[5], TensorData::F32(&floats[..5]));
+            w.metadata("views", "[]".into());
+            w
+        };
+        let [buffered, direct] = [false, true].map(|d| {
+            let p = dir.path().join(format!("{d}.safetensors"));
+            let mut w = make();
+            if d {
+                w.direct_io();
+            }
+            w.write(&p).unwrap();
+            std::fs::read(&p).unwrap()
+        });
+        assert!(buffered.len() > crate::io::direct::SEGMENT);
+        assert!(buffered == direct, "the direct write differs");
+        let mut f = SafetensorsFile::open(&dir.path().join("true.safetensors")).unwrap();
+        assert_eq!(f.read_f32("b_parts").unwrap().1, floats);
+        let got = f.read_i64("c_pixels").unwrap().1;
+        assert!(got.iter().zip(&pixels).all(|(&g, &x)| g as f32 == x));
+        let got = f.read_i64("d_counts").unwrap().1;
+        assert!(got.iter().zip(&counts).all(|(&g, &x)| g == i64::from(x)));
+        assert_eq!(f.read_i64("a_bytes").unwrap().1, vec![9, 8, 7, 6, 5]);
+
+        // Every split into segments, of sizes that cut values and tensors anywhere.
+        let head_len = 8 + u64::from_le_bytes(buffered[..8].try_into().unwrap()) as usize;
+        let mut w = make();
+        w.tensors.sort_by(|a, b| a.0.cmp(&b.0));
+        let mut at = head_len;
+        let placed: Vec<(Range<usize>, &TensorData)> = w
+            .tensors
+            .iter()
+            .map(|(_, _, d)| {
+                at += d.byte_len();
+                (at - d.byte_len()..at, d)
+            })
+            .collect();
+        for segment in [1usize, 3, 7, 4096, 1 << 20] {
+            let mut out = vec![0u8; buffered.len()];
+            for (k, buf) in out.chunks_mut(segment).enumerate() {
+                fill_segment(&buffered[..head_len], &placed, k * segment, buf).unwrap();
+            }
+            assert!(out == buffered, "segments of {segment} bytes");
+        }
     }
 
     /// Files must open in every other safetensors reader, and theirs in ours: checked both ways
