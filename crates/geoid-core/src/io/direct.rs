@@ -7,8 +7,8 @@
 //! fresh memory costs about 1.2 ms per MB there, and a process that writes soon after another
 //! one's 1.4 GB consensus file waits on the kernel's dirty-page limit. The consensus file is
 //! read once later, by `geoid guide` or `geoid eval`, so keeping it in the page cache buys
-//! little. Where the filesystem refuses direct I/O (tmpfs, some network filesystems) the file
-//! is written through the page cache instead, with the same bytes.
+//! little. Where the filesystem refuses direct I/O (tmpfs before Linux 6.6, some network
+//! filesystems, other systems than Linux) the caller writes through the page cache instead.
 
 use std::fs::File;
 use std::io;
@@ -23,49 +23,55 @@ const ALIGN: usize = 4096;
 pub(crate) const SEGMENT: usize = 8 << 20;
 
 /// Writes the `total` bytes that `fill(offset, buf)` produces (`buf` is the file's bytes from
-/// `offset`, at most `segment` of them, to be filled completely) into `file` from offset 0,
-/// segments in parallel, around the page cache if `try_direct` and the filesystem allows.
-/// Returns whether it went around; `Ok(false)` means through the page cache, the same bytes.
-pub(crate) fn write_file<F>(
-    file: &File,
-    total: u64,
-    segment: usize,
-    try_direct: bool,
-    fill: F,
-) -> io::Result<bool>
+/// `offset`, at most `segment` of them, to be filled completely) into `file` from offset 0
+/// around the page cache, segments in parallel. `Ok(false)`: the filesystem refused (the flag,
+/// or an aligned write), and the file is left empty for the caller to write through the page
+/// cache. `O_DIRECT` is off again on every return.
+pub(crate) fn write_file<F>(file: &File, total: u64, segment: usize, fill: F) -> io::Result<bool>
 where
     F: Fn(u64, &mut [u8]) -> io::Result<()> + Sync,
 {
-    write_file_aligned(file, total, segment, ALIGN, try_direct, &fill)
+    let Ok(direct) = Direct::on(file) else {
+        return Ok(false);
+    };
+    match write_segments(file, total, segment, &fill) {
+        Ok(()) => {
+            direct.off()?;
+            Ok(true)
+        }
+        // The filesystem took the flag but not the write (its alignment rules are stricter).
+        Err(e) if e.raw_os_error() == Some(libc::EINVAL) => {
+            tracing::debug!("direct write refused ({e}); writing through the page cache");
+            direct.off()?;
+            // The padded last segment may already lie past `total`.
+            file.set_len(0)?;
+            Ok(false)
+        }
+        Err(e) => Err(e),
+    }
 }
 
-/// [`write_file`] with the segments' memory, offsets and padded lengths aligned to `align`.
-fn write_file_aligned<F>(
-    file: &File,
-    total: u64,
-    segment: usize,
-    align: usize,
-    try_direct: bool,
-    fill: &F,
-) -> io::Result<bool>
-where
-    F: Fn(u64, &mut [u8]) -> io::Result<()> + Sync,
-{
-    if try_direct && set_direct(file, true).is_ok() {
-        match write_segments(file, total, segment, align, fill) {
-            // Cleared again: what the caller does with the file next need not be aligned.
-            Ok(()) => return set_direct(file, false).map(|()| true),
-            // The filesystem took the flag but not the write (its alignment rules are stricter).
-            Err(e) if e.raw_os_error() == Some(libc::EINVAL) => {
-                tracing::debug!("direct write refused ({e}); writing through the page cache");
-                set_direct(file, false)?;
-                file.set_len(0)?;
-            }
-            Err(e) => return Err(e),
-        }
+/// `O_DIRECT` set on a file for as long as this lives.
+struct Direct<'f>(&'f File);
+
+impl<'f> Direct<'f> {
+    fn on(file: &'f File) -> io::Result<Self> {
+        set_direct(file, true)?;
+        Ok(Direct(file))
     }
-    write_segments(file, total, segment, align, fill)?;
-    Ok(false)
+
+    /// Clears the flag, reporting a failure (the drop would swallow it).
+    fn off(self) -> io::Result<()> {
+        let file = self.0;
+        std::mem::forget(self);
+        set_direct(file, false)
+    }
+}
+
+impl Drop for Direct<'_> {
+    fn drop(&mut self) {
+        let _ = set_direct(self.0, false);
+    }
 }
 
 /// Sets or clears `O_DIRECT` on an open file.
@@ -98,27 +104,23 @@ fn set_direct(_: &File, _: bool) -> io::Result<()> {
 
 /// The segments written at their offsets, each padded with zeros to a whole number of aligned
 /// blocks (so the last one too), and the file cut to `total` after.
-fn write_segments<F>(
-    file: &File,
-    total: u64,
-    segment: usize,
-    align: usize,
-    fill: &F,
-) -> io::Result<()>
+fn write_segments<F>(file: &File, total: u64, segment: usize, fill: &F) -> io::Result<()>
 where
     F: Fn(u64, &mut [u8]) -> io::Result<()> + Sync,
 {
     use std::os::unix::fs::FileExt;
-    assert!(segment > 0 && segment.is_multiple_of(align));
+    assert!(segment > 0 && segment.is_multiple_of(ALIGN));
     let count = total.div_ceil(segment as u64);
+    // No larger than the file: a small file gets a small buffer.
+    let size = segment.min((total as usize).next_multiple_of(ALIGN));
     (0..count).into_par_iter().try_for_each_init(
-        || AlignedBuffer::new(segment, align),
-        |buf, k| {
+        || vec![Block([0; ALIGN]); size / ALIGN],
+        |blocks, k| {
             let at = k * segment as u64;
             let len = (total - at).min(segment as u64) as usize;
-            let bytes = buf.bytes();
+            let bytes: &mut [u8] = bytemuck::cast_slice_mut(blocks);
             fill(at, &mut bytes[..len])?;
-            let padded = len.next_multiple_of(align);
+            let padded = len.next_multiple_of(ALIGN);
             bytes[len..padded].fill(0);
             file.write_all_at(&bytes[..padded], at)
         },
@@ -126,27 +128,16 @@ where
     file.set_len(total)
 }
 
-/// A zeroed buffer whose start is aligned to `align`.
-struct AlignedBuffer {
-    storage: Vec<u8>,
-    len: usize,
-    align: usize,
-}
+/// [`ALIGN`] bytes at an address aligned to it: a `Vec` of these is a direct write's buffer.
+#[derive(Clone, Copy)]
+#[repr(C, align(4096))]
+struct Block([u8; ALIGN]);
 
-impl AlignedBuffer {
-    fn new(len: usize, align: usize) -> Self {
-        AlignedBuffer {
-            storage: vec![0; len + align],
-            len,
-            align,
-        }
-    }
-
-    fn bytes(&mut self) -> &mut [u8] {
-        let skip = self.storage.as_ptr().align_offset(self.align);
-        &mut self.storage[skip..skip + self.len]
-    }
-}
+// SAFETY: one byte array and nothing else; its size (4096) is a multiple of its alignment, so
+// there is no padding, and any bytes, zeros included, are a valid value.
+unsafe impl bytemuck::Zeroable for Block {}
+// SAFETY: as above; `Copy` and `'static`.
+unsafe impl bytemuck::Pod for Block {}
 
 #[cfg(test)]
 mod tests {
@@ -163,9 +154,14 @@ mod tests {
         Ok(())
     }
 
-    fn assert_holds_the_fill(file: &File, total: u64, what: &str) {
+    fn contents(file: &File) -> Vec<u8> {
         let mut got = Vec::new();
         io::Read::read_to_end(&mut &*file, &mut got).unwrap();
+        got
+    }
+
+    fn assert_holds_the_fill(file: &File, total: u64, what: &str) {
+        let got = contents(file);
         assert_eq!(got.len() as u64, total, "{what}");
         let first_wrong = got
             .iter()
@@ -174,42 +170,79 @@ mod tests {
         assert_eq!(first_wrong, None, "{what}");
     }
 
-    /// The file holds exactly what `fill` gave, at every segment boundary and for a length that
-    /// is no multiple of the alignment, whether or not this filesystem takes direct writes.
+    #[cfg(target_os = "linux")]
+    fn is_direct(file: &File) -> bool {
+        use std::os::fd::AsRawFd;
+        // SAFETY: F_GETFL on an open descriptor.
+        let flags = unsafe { libc::fcntl(file.as_raw_fd(), libc::F_GETFL) };
+        flags & libc::O_DIRECT != 0
+    }
+    #[cfg(not(target_os = "linux"))]
+    fn is_direct(_: &File) -> bool {
+        false
+    }
+
+    const TOTALS: [u64; 5] = [0, 1, 4095, 4096, 3 * 8192 + 17];
+
+    /// The segments' padding and the final cut give exactly what `fill` gave, at every segment
+    /// boundary and for lengths that are no multiple of the alignment (on a file without the
+    /// flag, so on every filesystem).
     #[test]
     fn segments_make_the_bytes_of_the_fill() {
-        for total in [0u64, 1, 4095, 4096, 3 * 8192 + 17] {
-            for try_direct in [false, true] {
-                let file = tempfile::tempfile().unwrap();
-                let direct = write_file(&file, total, 8192, try_direct, fill).unwrap();
-                assert!(try_direct || !direct);
-                let what = format!("{total} bytes, direct {direct}");
-                assert_holds_the_fill(&file, total, &what);
+        for total in TOTALS {
+            let file = tempfile::tempfile().unwrap();
+            write_segments(&file, total, 8192, &fill).unwrap();
+            assert_holds_the_fill(&file, total, &format!("{total} bytes"));
+        }
+    }
+
+    /// Around the page cache where this filesystem allows, else an empty file; the flag is off
+    /// after either.
+    #[test]
+    fn a_direct_write_holds_the_fill_or_leaves_the_file_empty() {
+        for total in TOTALS {
+            let file = tempfile::tempfile().unwrap();
+            let direct = write_file(&file, total, 8192, fill).unwrap();
+            assert!(!is_direct(&file));
+            let what = format!("{total} bytes, direct {direct}");
+            match direct {
+                true => assert_holds_the_fill(&file, total, &what),
+                false => assert_eq!(contents(&file).len(), 0, "{what}"),
             }
         }
     }
 
-    /// Segments at offsets no device takes directly (1000 bytes, memory aligned to 8): where
-    /// the filesystem refuses them, the file is written again through the page cache, whole.
+    /// A write refused with `EINVAL` (as from a device with stricter alignment; here from the
+    /// fill, once the first segment may be on disk) is no error: the file is emptied and the
+    /// flag cleared for the caller's write through the page cache.
     #[test]
-    fn a_refused_direct_write_is_done_through_the_page_cache() {
+    fn a_refused_write_leaves_an_empty_file_without_the_flag() {
         let file = tempfile::tempfile().unwrap();
-        let total = 10_500;
-        let direct = write_file_aligned(&file, total, 1000, 8, true, &fill).unwrap();
-        assert_holds_the_fill(&file, total, &format!("direct {direct}"));
+        let refuse_later = |at: u64, buf: &mut [u8]| match at {
+            0 => fill(at, buf),
+            _ => Err(io::Error::from_raw_os_error(libc::EINVAL)),
+        };
+        let direct = write_file(&file, 3 * 8192 + 5, 8192, refuse_later).unwrap();
+        assert!(!direct);
+        assert!(!is_direct(&file));
+        assert_eq!(contents(&file).len(), 0);
     }
 
     #[test]
-    fn an_error_of_the_fill_is_the_write_error() {
+    fn an_error_of_the_fill_is_the_write_error_and_clears_the_flag() {
         let file = tempfile::tempfile().unwrap();
-        let err = write_file(&file, 20_000, 8192, true, |at, _| {
+        let result = write_file(&file, 20_000, 8192, |at, _| {
             if at == 8192 {
                 Err(io::Error::other("no second segment"))
             } else {
                 Ok(())
             }
-        })
-        .unwrap_err();
-        assert_eq!(err.to_string(), "no second segment");
+        });
+        assert!(!is_direct(&file));
+        match result {
+            Err(e) => assert_eq!(e.to_string(), "no second segment"),
+            // Only where this filesystem refuses the flag: the fill never ran.
+            Ok(direct) => assert!(!direct),
+        }
     }
 }

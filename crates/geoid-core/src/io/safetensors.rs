@@ -572,7 +572,8 @@ fn write_narrowed<W: Write, T: Copy>(
     to_u16: impl Fn(T) -> u16,
 ) -> std::io::Result<()> {
     const BLOCK: usize = 32_768;
-    let mut buf: Vec<u8> = Vec::with_capacity(2 * BLOCK);
+    let values = parts.iter().map(|p| p.len()).sum::<usize>();
+    let mut buf: Vec<u8> = Vec::with_capacity(2 * BLOCK.min(values));
     for part in parts {
         for block in part.chunks(BLOCK) {
             buf.clear();
@@ -678,13 +679,10 @@ impl<'a> SafetensorsWriter<'a> {
         let tensors = &self.tensors;
         let try_direct = self.direct;
         write_atomic_with(path, self.durability, |w| {
+            let mut head = (header.len() as u64).to_le_bytes().to_vec();
+            head.extend_from_slice(&header);
             #[cfg(unix)]
             {
-                // Segments of the file filled in parallel: copying 150 MB (the consensus file
-                // at 16 views) is most of a write, and one core copies at about half the speed
-                // two do.
-                let mut head = (header.len() as u64).to_le_bytes().to_vec();
-                head.extend_from_slice(&header);
                 let mut at = head.len();
                 let placed: Vec<(Range<usize>, &TensorData)> = tensors
                     .iter()
@@ -694,31 +692,63 @@ impl<'a> SafetensorsWriter<'a> {
                         (start..at, data)
                     })
                     .collect();
-                let fill = |offset: u64, buf: &mut [u8]| {
-                    fill_segment(&head, &placed, offset as usize, buf)
-                };
                 let file: &File = w.get_ref();
-                let direct = crate::io::direct::write_file(
-                    file,
-                    at as u64,
-                    crate::io::direct::SEGMENT,
-                    try_direct,
-                    fill,
-                )?;
-                tracing::debug!("{}: {at} bytes, direct I/O {direct}", path.display());
-                Ok(())
+                if try_direct {
+                    let fill = |offset: u64, buf: &mut [u8]| {
+                        fill_segment(&head, &placed, offset as usize, buf)
+                    };
+                    let segment = crate::io::direct::SEGMENT;
+                    if crate::io::direct::write_file(file, at as u64, segment, fill)? {
+                        return Ok(());
+                    }
+                }
+                // Through the page cache: the tensors in parallel, each at its place, straight
+                // from their memory (copying 150 MB into the page cache, the consensus file at
+                // 16 views, is most of such a write, and one core copies at about half the
+                // speed two do).
+                use rayon::prelude::*;
+                use std::os::unix::fs::FileExt;
+                file.write_all_at(&head, 0)?;
+                placed.par_iter().try_for_each(|(r, data)| {
+                    let mut out = At {
+                        file,
+                        at: r.start as u64,
+                    };
+                    data.write_range(&mut out, 0..data.byte_len())
+                })
             }
             #[cfg(not(unix))]
             {
                 let _ = try_direct;
-                w.write_all(&(header.len() as u64).to_le_bytes())?;
-                w.write_all(&header)?;
+                w.write_all(&head)?;
                 for (_, _, data) in tensors {
                     data.write_range(w, 0..data.byte_len())?;
                 }
                 Ok(())
             }
         })
+    }
+}
+
+/// Writes into a file at an offset that advances with each write (positional writes, which
+/// threads writing different ranges of one file can issue at once).
+#[cfg(unix)]
+struct At<'f> {
+    file: &'f File,
+    at: u64,
+}
+
+#[cfg(unix)]
+impl Write for At<'_> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        use std::os::unix::fs::FileExt;
+        let n = self.file.write_at(buf, self.at)?;
+        self.at += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
     }
 }
 
@@ -791,63 +821,95 @@ mod tests {
         assert!(err.contains("has no tensor `missing`"), "{err}");
     }
 
-    /// Tensors of every kind at odd offsets, past one direct-I/O segment in all: the same bytes
-    /// around the page cache as through it, and the same from segments of any size.
+    /// Tensors of every kind at odd offsets, empty ones among them, past one direct-I/O segment
+    /// in all: the file is the header followed by each tensor's little-endian bytes (made here
+    /// value by value), around the page cache as through it, and from segments of any size.
     #[cfg(unix)]
     #[test]
-    fn direct_and_segmented_writes_give_the_same_bytes() {
+    fn direct_and_buffered_writes_give_the_bytes_of_each_tensor() {
         let dir = tempfile::tempdir().unwrap();
         let floats: Vec<f32> = (0..1_500_000).map(|i| i as f32 * 0.25 - 7.0).collect();
         let (f0, f1) = floats.split_at(700_001);
         let pixels: Vec<f32> = (0..900_001).map(|i| (i % 65_536) as f32).collect();
         let (p0, p1) = pixels.split_at(3);
         let counts: Vec<u32> = (0..800_003).map(|i| i * 7 % 65_536).collect();
+        let words: Vec<u32> = (0..300_001u32)
+            .map(|i| i.wrapping_mul(2_654_435_761))
+            .collect();
+        let (w0, w1) = words.split_at(5);
         let ints: Vec<i32> = (0..1001).map(|i| i * -3).collect();
         let bytes = [9u8, 8, 7, 6, 5];
+        let le = |v: &[u32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let f32s = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let u16s = |v: Vec<u16>| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        // In name order, as the writer lays them out.
+        let expected: Vec<Vec<u8>> = vec![
+            Vec::new(),
+            bytes.to_vec(),
+            f32s(&floats),
+            u16s(pixels.iter().map(|&x| x as u16).collect()),
+            Vec::new(),
+            u16s(counts.iter().map(|&x| x as u16).collect()),
+            ints.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            f32s(&floats[..5]),
+            le(&words),
+            le(&words[..7]),
+        ];
         let make = || {
             let mut w = SafetensorsWriter::new();
-            w.add("a_bytes", &[5], TensorData::U8(&bytes));
+            w.add("a_empty", &[0, 3], TensorData::F32(&[]));
+            w.add("b_bytes", &[5], TensorData::U8(&bytes));
             w.add(
-                "b_parts",
+                "c_parts",
                 &[floats.len()],
-                TensorData::F32Parts(vec![f0, f1]),
+                TensorData::F32Parts(vec![f0, &[], f1]),
             );
             w.add(
-                "c_pixels",
+                "d_pixels",
                 &[pixels.len()],
                 TensorData::F32AsU16Parts(vec![p0, p1]),
             );
+            w.add("e_empty", &[0], TensorData::U32Parts(vec![]));
             w.add(
-                "d_counts",
+                "f_counts",
                 &[counts.len()],
                 TensorData::U32AsU16Parts(vec![&counts]),
             );
-            w.add("e_ints", &[ints.len()], TensorData::I32(&ints));
-            w.add("f_floats", &[5], TensorData::F32(&floats[..5]));
+            w.add("g_ints", &[ints.len()], TensorData::I32(&ints));
+            w.add("h_floats", &[5], TensorData::F32(&floats[..5]));
+            w.add(
+                "i_words",
+                &[words.len()],
+                TensorData::U32Parts(vec![w0, w1]),
+            );
+            w.add("j_words", &[7], TensorData::U32(&words[..7]));
             w.metadata("views", "[]".into());
             w
         };
-        let [buffered, direct] = [false, true].map(|d| {
-            let p = dir.path().join(format!("{d}.safetensors"));
+        for direct in [false, true] {
+            let p = dir.path().join(format!("{direct}.safetensors"));
             let mut w = make();
-            if d {
+            if direct {
                 w.direct_io();
             }
             w.write(&p).unwrap();
-            std::fs::read(&p).unwrap()
-        });
-        assert!(buffered.len() > crate::io::direct::SEGMENT);
-        assert!(buffered == direct, "the direct write differs");
-        let mut f = SafetensorsFile::open(&dir.path().join("true.safetensors")).unwrap();
-        assert_eq!(f.read_f32("b_parts").unwrap().1, floats);
-        let got = f.read_i64("c_pixels").unwrap().1;
-        assert!(got.iter().zip(&pixels).all(|(&g, &x)| g as f32 == x));
-        let got = f.read_i64("d_counts").unwrap().1;
-        assert!(got.iter().zip(&counts).all(|(&g, &x)| g == i64::from(x)));
-        assert_eq!(f.read_i64("a_bytes").unwrap().1, vec![9, 8, 7, 6, 5]);
+            let file = std::fs::read(&p).unwrap();
+            let head = 8 + u64::from_le_bytes(file[..8].try_into().unwrap()) as usize;
+            let want: Vec<u8> = file[..head]
+                .iter()
+                .copied()
+                .chain(expected.iter().flatten().copied())
+                .collect();
+            assert!(file.len() > crate::io::direct::SEGMENT);
+            assert!(file == want, "direct {direct}: the bytes differ");
+            let mut f = SafetensorsFile::open(&p).unwrap();
+            assert_eq!(f.read_f32("c_parts").unwrap().1, floats);
+            assert_eq!(f.read_f32("a_empty").unwrap(), (vec![0, 3], vec![]));
+        }
 
         // Every split into segments, of sizes that cut values and tensors anywhere.
-        let head_len = 8 + u64::from_le_bytes(buffered[..8].try_into().unwrap()) as usize;
+        let file = std::fs::read(dir.path().join("false.safetensors")).unwrap();
+        let head_len = 8 + u64::from_le_bytes(file[..8].try_into().unwrap()) as usize;
         let mut w = make();
         w.tensors.sort_by(|a, b| a.0.cmp(&b.0));
         let mut at = head_len;
@@ -860,11 +922,11 @@ mod tests {
             })
             .collect();
         for segment in [1usize, 3, 7, 4096, 1 << 20] {
-            let mut out = vec![0u8; buffered.len()];
+            let mut out = vec![0u8; file.len()];
             for (k, buf) in out.chunks_mut(segment).enumerate() {
-                fill_segment(&buffered[..head_len], &placed, k * segment, buf).unwrap();
+                fill_segment(&file[..head_len], &placed, k * segment, buf).unwrap();
             }
-            assert!(out == buffered, "segments of {segment} bytes");
+            assert!(out == file, "segments of {segment} bytes");
         }
     }
 
