@@ -7,7 +7,7 @@
 //! fresh memory costs about 1.2 ms per MB there, and a process that writes soon after another
 //! one's 1.4 GB consensus file waits on the kernel's dirty-page limit. The consensus file is
 //! read once later, by `geoid guide` or `geoid eval`, so keeping it in the page cache buys
-//! little. Where the filesystem refuses direct I/O (tmpfs before Linux 6.6, some network
+//! little. Where the filesystem refuses direct I/O (tmpfs on older kernels, some network
 //! filesystems, other systems than Linux) the caller writes through the page cache instead.
 
 use std::fs::File;
