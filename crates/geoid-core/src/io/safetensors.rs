@@ -486,45 +486,54 @@ impl TensorData<'_> {
     /// Writes bytes `range` of the tensor's little-endian data, converting only the values that
     /// the range touches.
     fn write_range<W: Write>(&self, w: &mut W, range: Range<usize>) -> std::io::Result<()> {
-        let mut w = Trim {
-            inner: w,
-            skip: 0,
-            left: range.len(),
-        };
         match self {
-            TensorData::F32(d) => write_words_range(&mut w, &[bytemuck::cast_slice(d)], range),
-            TensorData::I32(d) => write_words_range(&mut w, &[bytemuck::cast_slice(d)], range),
-            TensorData::U32(d) => write_words_range(&mut w, &[d], range),
+            TensorData::F32(d) => write_words_range(w, &[bytemuck::cast_slice(d)], range),
+            TensorData::I32(d) => write_words_range(w, &[bytemuck::cast_slice(d)], range),
+            TensorData::U32(d) => write_words_range(w, &[d], range),
             TensorData::U8(d) => w.write_all(&d[range]),
             TensorData::F32Parts(parts) => {
                 let words: Vec<&[u32]> = parts.iter().map(|p| bytemuck::cast_slice(p)).collect();
-                write_words_range(&mut w, &words, range)
+                write_words_range(w, &words, range)
             }
-            TensorData::U32Parts(parts) => write_words_range(&mut w, parts, range),
+            TensorData::U32Parts(parts) => write_words_range(w, parts, range),
             // `as u16` is exact on what the callers checked; it would saturate on anything else.
-            TensorData::F32AsU16Parts(parts) => {
-                let sub = sub_parts(parts, range.start / 2, range.end.div_ceil(2));
-                w.skip = range.start % 2;
-                write_narrowed(&mut w, &sub, |x| x as u16)
-            }
-            TensorData::U32AsU16Parts(parts) => {
-                let sub = sub_parts(parts, range.start / 2, range.end.div_ceil(2));
-                w.skip = range.start % 2;
-                write_narrowed(&mut w, &sub, |x| x as u16)
-            }
+            TensorData::F32AsU16Parts(parts) => write_narrowed_range(w, parts, range, |x| x as u16),
+            TensorData::U32AsU16Parts(parts) => write_narrowed_range(w, parts, range, |x| x as u16),
         }
     }
 }
 
 /// Bytes `range` of the 4-byte words of `parts`, one after another.
 fn write_words_range<W: Write>(
-    w: &mut Trim<W>,
+    w: &mut W,
     parts: &[&[u32]],
     range: Range<usize>,
 ) -> std::io::Result<()> {
     let sub = sub_parts(parts, range.start / 4, range.end.div_ceil(4));
-    w.skip = range.start % 4;
-    sub.iter().try_for_each(|d| write_words(w, d))
+    let (skip, left) = (range.start % 4, range.len());
+    let mut w = Trim {
+        inner: w,
+        skip,
+        left,
+    };
+    sub.iter().try_for_each(|d| write_words(&mut w, d))
+}
+
+/// Bytes `range` of the values of `parts` narrowed to u16 by `to_u16`, one after another.
+fn write_narrowed_range<W: Write, T: Copy>(
+    w: &mut W,
+    parts: &[&[T]],
+    range: Range<usize>,
+    to_u16: impl Fn(T) -> u16,
+) -> std::io::Result<()> {
+    let sub = sub_parts(parts, range.start / 2, range.end.div_ceil(2));
+    let (skip, left) = (range.start % 2, range.len());
+    let mut w = Trim {
+        inner: w,
+        skip,
+        left,
+    };
+    write_narrowed(&mut w, &sub, to_u16)
 }
 
 /// Values `lo..hi` of `parts` taken one after another, as sub-slices of the parts.
