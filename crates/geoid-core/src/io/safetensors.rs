@@ -509,13 +509,7 @@ fn write_words_range<W: Write>(
     parts: &[&[u32]],
     range: Range<usize>,
 ) -> std::io::Result<()> {
-    let sub = sub_parts(parts, range.start / 4, range.end.div_ceil(4));
-    let (skip, left) = (range.start % 4, range.len());
-    let mut w = Trim {
-        inner: w,
-        skip,
-        left,
-    };
+    let (sub, mut w) = values_in(w, parts, range, 4);
     sub.iter().try_for_each(|d| write_words(&mut w, d))
 }
 
@@ -526,14 +520,25 @@ fn write_narrowed_range<W: Write, T: Copy>(
     range: Range<usize>,
     to_u16: impl Fn(T) -> u16,
 ) -> std::io::Result<()> {
-    let sub = sub_parts(parts, range.start / 2, range.end.div_ceil(2));
-    let (skip, left) = (range.start % 2, range.len());
-    let mut w = Trim {
-        inner: w,
-        skip,
-        left,
-    };
+    let (sub, mut w) = values_in(w, parts, range, 2);
     write_narrowed(&mut w, &sub, to_u16)
+}
+
+/// The values of `parts` that bytes `range` of their `size`-byte encodings touch, and a writer
+/// that passes on exactly those bytes of the values' encodings written to it.
+fn values_in<'p, 'w, T, W>(
+    w: &'w mut W,
+    parts: &[&'p [T]],
+    range: Range<usize>,
+    size: usize,
+) -> (Vec<&'p [T]>, Trim<'w, W>) {
+    let sub = sub_parts(parts, range.start / size, range.end.div_ceil(size));
+    let trim = Trim {
+        inner: w,
+        skip: range.start % size,
+        left: range.len(),
+    };
+    (sub, trim)
 }
 
 /// Values `lo..hi` of `parts` taken one after another, as sub-slices of the parts.
